@@ -350,6 +350,9 @@ class SolverSpec(Strict):
     max_increment_s: float = Field(0.25, gt=0, **_range(">= initial_increment_s"))
     damping_Ns_per_mm3: float = Field(1e-6, ge=0, **_range(">= 0 N s/mm^3"))
     friction_regularisation_mm: float = Field(0.01, gt=0, le=1, **_range("0 < eps <= 1 mm"))
+    # slip-rate form (mm/s): eps = v_eps * dt, friction independent of the step size; when
+    # given it replaces friction_regularisation_mm (see drape_fenicsx.model.FormingModel)
+    friction_regularisation_mm_s: float | None = Field(None, gt=0, le=1000, **_range("0 < v_eps <= 1000 mm/s"))
     penalty_factor: float = Field(0.1, gt=0, le=100, **_range("0 < alpha <= 100"))
     friction_model: Literal["regularised", "return_mapping"] = "regularised"
     # relaxed convergence after stagnation (drape_fenicsx.solver.FormingSolver._convergence_test)

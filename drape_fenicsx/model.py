@@ -103,7 +103,7 @@ class FormingModel:
     def __init__(self, ply, tools, *, gravity=None, damping=1e-6, friction_regularisation=0.01,
                  penalty_factor=0.1, pressure=None, clamp_tag=None, dirichlet=(), bending=True,
                  predictor=True, ply_ply_law=None, ply_ply_friction=0.2, friction_model="regularised",
-                 jit_options=None, extras=()):
+                 jit_options=None, extras=(), friction_regularisation_rate=None):
         self.ply, self.tools = ply, list(tools)
         self.comm = ply.mesh.comm
         # generated kernels at -O3 for this CPU: membrane/contact Jacobians assemble ~1.5x faster
@@ -121,6 +121,15 @@ class FormingModel:
         self.h = ply.mean_edge_length()
         self.damping = float(damping)
         self.friction_regularisation = float(friction_regularisation)
+        # friction regularisation width: a slip per increment eps (mm), or a slip rate v_eps
+        # (mm/s, eps = v_eps dt). With a fixed eps the stick force tau |s|/eps of a node that
+        # slides at speed v is tau v dt / eps: it fades when the step is cut back, so the
+        # friction (the physics) changes with dt. With the rate form, full friction above
+        # v_eps at every dt (a rate-dependent Coulomb law, the same at any step size).
+        self.friction_regularisation_rate = (None if friction_regularisation_rate is None
+                                             else float(friction_regularisation_rate))
+        self.friction_eps = (self.friction_regularisation if self.friction_regularisation_rate is None
+                             else self.friction_regularisation_rate * self.dt)
         if friction_model not in ("return_mapping", "regularised"):
             raise ValueError("friction_model must be 'return_mapping' or 'regularised'")
         self.friction_model = friction_model
@@ -185,7 +194,7 @@ class FormingModel:
             from drape_fenicsx.ply_contact import PlyContact
 
             law = ply_ply_law if ply_ply_law is not None else contact.Coulomb(ply_ply_friction)
-            self.ply_contact = PlyContact(ply, law, self.auto_penalty(penalty_factor), self.friction_regularisation,
+            self.ply_contact = PlyContact(ply, law, self.auto_penalty(penalty_factor), self.friction_eps,
                                           self.dt, self.h, friction_model=friction_model, jit_options=jit_options)
 
         # process add-ons (drape_fenicsx.processes): build(model) -> residual term or None,
@@ -228,7 +237,7 @@ class FormingModel:
             if hasattr(law, "normal_pressure") else contact.contact_pressure(gap_eff, k_n)
         p_compressive = ufl.max_value(p, 0.0)
         dx_rel = (u - ply.u_prev) - (s_var - s_prev) * m
-        eps = self.friction_regularisation
+        eps = self.friction_eps
         has_friction = law.is_active()
         slip = contact.slip_increment(dx_rel, normal)
         slip_rate = ufl.sqrt(ufl.dot(slip, slip) + eps**2) / self.dt

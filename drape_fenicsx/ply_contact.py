@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 import ufl
+from ufl.core.expr import Expr
 from dolfinx import fem
 from dolfinx.fem import petsc as fem_petsc
 from mpi4py import MPI
@@ -49,7 +50,7 @@ class PlyContact:
         laminate: the stack.
         law: interface law object (``critical_stress``, optional ``normal_pressure``), the
             same for every interface of the stack.
-        k_n: penalty (N/mm^3); eps: friction regularisation (mm); dt: the model's dt Constant.
+        k_n: penalty (N/mm^3); eps: friction regularisation (mm, or a UFL v_eps * dt); dt: the model's dt Constant.
         reach: a slave looks for a master within reach * (t_s + t_m) + h of its position.
     """
 
@@ -57,7 +58,8 @@ class PlyContact:
                  friction_model: str = "regularised", jit_options=None, edge_tolerance: float = 0.25):
         self.lam = laminate
         self.comm = laminate.mesh.comm
-        self.k_n, self.eps, self.dt, self.h, self.reach = float(k_n), float(eps), dt, float(h), float(reach)
+        self.k_n, self.dt, self.h, self.reach = float(k_n), dt, float(h), float(reach)
+        self.eps = eps if isinstance(eps, Expr) else float(eps)  # mm, or v_eps * dt (UFL)
         # a slave whose projection lies beyond a master triangle's edge by more than this
         # (barycentric coordinate < -edge_tolerance: off the edge of a smaller ply below, e.g.
         # a diaphragm or a ply beside a patch) is not paired with that ply

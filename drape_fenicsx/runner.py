@@ -99,6 +99,7 @@ def build_simulation(case: Case, materials: dict, comm=MPI.COMM_WORLD, case_file
     model = FormingModel(ply, build_tools(case),
                          gravity=case.process.gravity_mm_s2 if case.process.gravity else None,
                          damping=s.damping_Ns_per_mm3, friction_regularisation=s.friction_regularisation_mm,
+                         friction_regularisation_rate=s.friction_regularisation_mm_s,
                          penalty_factor=s.penalty_factor, ply_ply_friction=case.interfaces.ply_ply_friction,
                          ply_ply_law=build_interface(case.interfaces.ply_ply), friction_model=s.friction_model)
     solver = FormingSolver(model, {k: v for k, v in s.petsc_options.items()}, relaxed_residual=s.relaxed_residual_N,

@@ -59,6 +59,27 @@ def test_sliding_block_takes_mu_N(mu):
     assert -friction[0] == pytest.approx(mu * N, rel=0.02)
 
 
+
+def _pulled_block_friction(dt, **reg):
+    """Friction force (N) on a ply pulled at 6 mm/s over the die under 0.02 MPa, last step dt."""
+    p = 0.02
+    ply, area = _ply(20.0, 4)
+    pull = DirichletCondition(lambda x: np.isclose(x[0], 10.0), (0,), lambda t: (6.0 * t,))
+    model = FormingModel(ply, [_die(0.3)], pressure=lambda t: p, dirichlet=[pull], damping=1e-8, **reg)
+    solver = FormingSolver(model)
+    solve_steps(model, solver, [0.1, 0.25, 0.5, 0.5 + dt])  # slides first, then one step of dt
+    return -model.tool_force(model.tool_terms[0])[0], 0.3 * p * area
+
+
+def test_rate_form_friction_regularisation_is_independent_of_the_step():
+    """eps = v_eps dt: full Coulomb friction at small and large steps (fixed eps loses it)."""
+    for dt in (0.005, 0.1):  # 0.03 mm and 0.6 mm of slip in the last step
+        f, muN = _pulled_block_friction(dt, friction_regularisation_rate=0.1)  # v / v_eps = 60
+        assert f == pytest.approx(muN, rel=0.02)
+    # the fixed slip-per-step form with eps = 0.05 mm: s/sqrt(s^2 + eps^2) = 0.51 at 0.03 mm
+    f, muN = _pulled_block_friction(0.005, friction_regularisation=0.05)
+    assert f == pytest.approx(0.03 / np.hypot(0.03, 0.05) * muN, rel=0.05)
+
 def test_blank_holder_force_control_tracks_the_target():
     """A holder pressed with a prescribed force ramp: measured force = target within 1 %."""
     ply, area = _ply()

@@ -206,6 +206,7 @@ def _run_forming(settings, p, speed_mm_s, comm, inc_factor):
     s = case.solver
     model = FormingModel(ply, tools, gravity=case.process.gravity_mm_s2 if case.process.gravity else None,
                          damping=s.damping_Ns_per_mm3, friction_regularisation=s.friction_regularisation_mm,
+                         friction_regularisation_rate=s.friction_regularisation_mm_s,
                          penalty_factor=s.penalty_factor, friction_model=s.friction_model)
     if model.gravity is not None:
         model.gravity.value = np.asarray(case.process.gravity_mm_s2, float) * (1.0 + float(p["w_rel"]))
