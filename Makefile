@@ -22,7 +22,7 @@ demo: $(STAMP)
 	$(MPIRUN) -n $(NP) $(PY) demos/hemisphere.py
 
 # the double dome ([0/90/0] stack); DD_H = element size in mm (the benchmark uses 5)
-DD_H ?= 10
+DD_H ?= 15
 demo-double-dome: $(STAMP)
 	$(MPIRUN) -n $(NP) $(PY) demos/double_dome.py $(DD_H)
 
