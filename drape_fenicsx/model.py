@@ -212,6 +212,12 @@ class FormingModel:
         self._build_outputs()
 
     # ------------------------------------------------------------------ construction
+    def friction_eps_mm(self) -> float:
+        """The friction regularisation width (mm) of the current increment."""
+        if self.friction_regularisation_rate is None:
+            return self.friction_regularisation
+        return self.friction_regularisation_rate * float(self.dt.value)
+
     def auto_penalty(self, factor: float) -> float:
         K = self.ply.max_membrane_stiffness()
         return factor * K / self.h**2

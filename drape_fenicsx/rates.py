@@ -59,9 +59,7 @@ class SlipRateMonitor:
         """Sample the rates of the last accepted increment (call after ``model.accept()``)."""
         m = self.model
         comm = m.comm
-        floor = (m.friction_regularisation_rate if m.friction_regularisation_rate is not None
-                 else m.friction_regularisation / float(m.dt.value))
-        self.floor = max(self.floor, floor)
+        self.floor = max(self.floor, m.friction_eps_mm() / float(m.dt.value))
         for tt in self.terms:
             name = tt.tool.name
             e_rate, e_gap = self._exprs[name]

@@ -85,6 +85,13 @@ def stage_activations(case: Case) -> list:
             for k, st in enumerate(case.process.stages)]
 
 
+def model_options(s) -> dict:
+    """``FormingModel`` keyword arguments from a case's ``[solver]`` table (``SolverSpec``)."""
+    return dict(damping=s.damping_Ns_per_mm3, friction_regularisation=s.friction_regularisation_mm,
+                friction_regularisation_rate=s.friction_regularisation_mm_s, penalty_factor=s.penalty_factor,
+                friction_model=s.friction_model)
+
+
 def build_simulation(case: Case, materials: dict, comm=MPI.COMM_WORLD, case_file=None, output_dir=None,
                      progress=True, resume=False):
     from drape_fenicsx.model import FormingModel
@@ -98,10 +105,8 @@ def build_simulation(case: Case, materials: dict, comm=MPI.COMM_WORLD, case_file
     s = case.solver
     model = FormingModel(ply, build_tools(case),
                          gravity=case.process.gravity_mm_s2 if case.process.gravity else None,
-                         damping=s.damping_Ns_per_mm3, friction_regularisation=s.friction_regularisation_mm,
-                         friction_regularisation_rate=s.friction_regularisation_mm_s,
-                         penalty_factor=s.penalty_factor, ply_ply_friction=case.interfaces.ply_ply_friction,
-                         ply_ply_law=build_interface(case.interfaces.ply_ply), friction_model=s.friction_model)
+                         ply_ply_friction=case.interfaces.ply_ply_friction,
+                         ply_ply_law=build_interface(case.interfaces.ply_ply), **model_options(s))
     solver = FormingSolver(model, {k: v for k, v in s.petsc_options.items()}, relaxed_residual=s.relaxed_residual_N,
                            relaxed_after=s.relaxed_after_iterations)
     t_end = case.process.end_time_s or stroke_end_time(case)

@@ -160,7 +160,7 @@ def _run_forming(settings, p, speed_mm_s, comm, inc_factor):
     from drape_fenicsx.meshes.blank import rectangle_blank
     from drape_fenicsx.model import FormingModel
     from drape_fenicsx.ply import Ply
-    from drape_fenicsx.runner import build_tools, stroke_end_time
+    from drape_fenicsx.runner import build_tools, model_options, stroke_end_time
     from drape_fenicsx.simulation import Simulation
     from drape_fenicsx.solver import FormingSolver
     from drape_fenicsx.stepping import IncrementControl
@@ -205,9 +205,7 @@ def _run_forming(settings, p, speed_mm_s, comm, inc_factor):
         tools.append(t)
     s = case.solver
     model = FormingModel(ply, tools, gravity=case.process.gravity_mm_s2 if case.process.gravity else None,
-                         damping=s.damping_Ns_per_mm3, friction_regularisation=s.friction_regularisation_mm,
-                         friction_regularisation_rate=s.friction_regularisation_mm_s,
-                         penalty_factor=s.penalty_factor, friction_model=s.friction_model)
+                         **model_options(s))
     if model.gravity is not None:
         model.gravity.value = np.asarray(case.process.gravity_mm_s2, float) * (1.0 + float(p["w_rel"]))
     solver = FormingSolver(model, dict(s.petsc_options))
