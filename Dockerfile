@@ -13,4 +13,4 @@ COPY . /opt/drape_fenicsx
 # meshio is not packaged for every Debian architecture: take it from PyPI if missing
 RUN pip install --no-deps --break-system-packages /opt/drape_fenicsx \
     && (python3 -c "import meshio" 2>/dev/null || pip install --break-system-packages meshio)
-CMD ["mpirun", "-n", "2", "python3", "/opt/drape_fenicsx/demos/hemisphere.py"]
+CMD ["mpirun", "-n", "2", "python3", "/opt/drape_fenicsx/demos/double_dome.py", "20"]

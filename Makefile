@@ -7,7 +7,7 @@ NP      ?= 2
 export OMP_NUM_THREADS := 1
 export PYVISTA_OFF_SCREEN := true
 
-.PHONY: venv demo demo-double-dome test test-serial test-mpi benchmark benchmark-double-dome clean
+.PHONY: venv demo demo-hemisphere test test-serial test-mpi benchmark benchmark-double-dome clean
 
 venv: $(STAMP)
 
@@ -18,13 +18,15 @@ $(STAMP): requirements.txt pyproject.toml
 	$(PY) -m pip install --quiet --no-deps -e .
 	@touch $(STAMP)
 
+# the default case: the double dome, [0/90/0] stack, full stroke. DD_H = element size in mm:
+# 20 (about 1 min, the full stroke in the runs we measured) is a first look; the benchmark
+# uses 5, and 15 / 10 stop before the end of the stroke (README, "Double dome: known limits")
+DD_H ?= 20
 demo: $(STAMP)
-	$(MPIRUN) -n $(NP) $(PY) demos/hemisphere.py
-
-# the double dome ([0/90/0] stack); DD_H = element size in mm (the benchmark uses 5)
-DD_H ?= 15
-demo-double-dome: $(STAMP)
 	$(MPIRUN) -n $(NP) $(PY) demos/double_dome.py $(DD_H)
+
+demo-hemisphere: $(STAMP)
+	$(MPIRUN) -n $(NP) $(PY) demos/hemisphere.py
 
 test: test-serial test-mpi
 

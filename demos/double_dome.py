@@ -11,8 +11,13 @@
 #
 # ```bash
 # mpirun -n 2 python demos/double_dome.py            # 5 mm elements, the benchmark case
-# mpirun -n 2 python demos/double_dome.py 10         # coarser, for a first look
+# mpirun -n 2 python demos/double_dome.py 20         # coarse: `make demo`, about a minute
 # ```
+#
+# Finer meshes than 20 mm currently stop before the end of the stroke (Newton fails at the
+# smallest increment late in the stroke; README, "Double dome: known limits"). The demo then
+# says how far it got, still writes the report of the last converged state, and exits with
+# code 3 like `drape run`.
 #
 # Units throughout: mm, N, s, MPa, degrees Celsius.
 
@@ -25,6 +30,7 @@ import drape_fenicsx  # noqa: F401  (selects the DOLFINx build before dolfinx is
 from mpi4py import MPI
 
 from drape_fenicsx.case import parse_case
+from drape_fenicsx.errors import ConvergenceError
 from drape_fenicsx.runner import build_simulation
 from drape_fenicsx.tooling import DoubleDomeGeometry
 
@@ -79,7 +85,12 @@ if comm.rank == 0:
 # * `structural/`: per-element fibre angles and thickness as CSV and as an Abaqus include;
 # * `history.csv` (punch force vs stroke) and `summary.json`.
 
-summary = simulation.run()
+try:
+    summary = simulation.run()
+except ConvergenceError as err:  # raised on every rank; the report of the last state is written
+    if comm.rank == 0:
+        print(f"stopped at {simulation.stroke():.1f} of {case.process.stroke_mm:.1f} mm stroke: {err}")
+    sys.exit(3)
 if comm.rank == 0:
     print(f"max shear angle {summary['max_shear_angle_deg']:.1f} deg, max draw-in {summary['draw_in_max_mm']:.1f} mm, "
           f"peak punch force {summary['peak_tool_forces_N']['punch']:.1f} N")
