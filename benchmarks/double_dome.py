@@ -8,7 +8,8 @@ reports 1.5-2.5 h for this class of run in AniForm on a quad-core Xeon).
 
 Run: ``.venv/bin/python benchmarks/double_dome.py [--sizes 12 10 7.5 5] [--ranks 1 2]``.
 The full default set takes long (every size is a full-stroke run); ``--quick`` runs only
-the 5 mm case on 2 ranks.
+the 5 mm case on 2 ranks; ``--reference 20 --sizes 25 20 15`` is the set that finishes in
+minutes today (the rank comparison on the 20 mm mesh).
 """
 
 import argparse
@@ -25,16 +26,19 @@ def main():
                    help="element sizes (mm) of the mesh series (run on the largest --ranks)")
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2], help="ranks compared at 5 mm")
     p.add_argument("--case", default=str(REPO / "demos" / "double_dome.toml"))
+    p.add_argument("--reference", type=float, default=5.0,
+                   help="element size (mm) of the 1 vs 2 rank comparison (the benchmark: 5)")
     p.add_argument("--quick", action="store_true", help="only the 5 mm case on 2 ranks")
     args = p.parse_args()
     if args.quick:
-        args.sizes, args.ranks = [5.0], [2]
+        args.sizes, args.ranks, args.reference = [5.0], [2], 5.0
     n_max = max(args.ranks)
-    print("== 5 mm, 1 vs 2 ranks ==")
-    rows = run_table([5.0], args.ranks, args.case)
-    compare_ranks(rows, 5.0)
+    ref = args.reference
+    print(f"== {ref:g} mm, {' vs '.join(map(str, args.ranks))} ranks ==")
+    rows = run_table([ref], args.ranks, args.case)
+    compare_ranks(rows, ref)
     series = [r for r in rows if r["ranks"] == n_max]
-    others = [h for h in args.sizes if abs(h - 5.0) > 1e-9]
+    others = [h for h in args.sizes if abs(h - ref) > 1e-9]
     if others:
         print(f"\n== mesh series on {n_max} ranks ==")
         series += run_table(others, [n_max], args.case)
