@@ -167,7 +167,7 @@ def _scalars(sim) -> dict:
         "tools": tools,
         "pressure": None if m.pressure is None else float(m.pressure.value),
         "bending_dt": None if m.bending is None else float(m.bending.dt),
-        "control": {"dt": c.dt, "cutbacks": c.cutbacks, "total_cutbacks": c.total_cutbacks},
+        "control": {"dt": c.dt, "cutbacks": c.cutbacks, "total_cutbacks": c.total_cutbacks, "steady": c.steady},
         "solver": {"total_iterations": s.total_iterations, "timings": dict(s.timings),
                    "relaxed_increments": s.relaxed_increments},
         "increments": sim.increments,
@@ -275,6 +275,7 @@ def _restore_scalars(sim, st: dict):
     if m.bending is not None and st["bending_dt"] is not None:
         m.bending.dt = st["bending_dt"]
     c.dt, c.cutbacks, c.total_cutbacks = st["control"]["dt"], st["control"]["cutbacks"], st["control"]["total_cutbacks"]
+    c.steady = st["control"].get("steady", 0)  # (checkpoints written before the counter existed)
     s.total_iterations = st["solver"]["total_iterations"]
     s.relaxed_increments = st["solver"].get("relaxed_increments", 0)  # (older checkpoints lack it)
     s.timings.update(st["solver"]["timings"])

@@ -101,3 +101,27 @@ def test_same_input_gives_bitwise_the_same_result_on_one_rank(tmp_path):
     (u0, h0, n0), (u1, h1, n1) = results
     assert np.array_equal(u0, u1)  # bitwise
     assert h0 == h1 and n0 == n1
+
+
+def test_increment_recovers_after_steady_steps():
+    """A step cut back once grows again after ``recover_after`` steps that each converged
+    within ``hard_iterations``, even if none was 'easy' (stepping.IncrementControl)."""
+    from drape_fenicsx.stepping import IncrementControl
+
+    c = IncrementControl(t_end=10.0, dt_initial=1.0, dt_min=1e-3, dt_max=1.0)
+    c.failed(0.0, 1.0)
+    assert c.dt == pytest.approx(0.5)
+    c.converged(8)
+    c.converged(8)
+    assert c.dt == pytest.approx(0.5)  # 8 iterations: neither easy (<= 5) nor hard (> 12)
+    c.converged(8)
+    assert c.dt == pytest.approx(0.75)  # the third steady step in a row
+    c.converged(8)
+    c.failed(1.0, 0.75)  # a failure resets the count
+    c.converged(8)
+    c.converged(8)
+    assert c.dt == pytest.approx(0.375)
+    c.converged(13)  # hard: shrinks and resets
+    assert c.dt == pytest.approx(0.2625)
+    c.converged(3)  # easy: grows at once
+    assert c.dt == pytest.approx(0.39375)
