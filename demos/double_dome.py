@@ -14,7 +14,7 @@
 # mpirun -n 2 python demos/double_dome.py 20         # coarse: `make demo`, about a minute
 # ```
 #
-# Finer meshes than 20 mm currently stop before the end of the stroke (Newton fails at the
+# Meshes of 10 mm and finer currently stop before the end of the stroke (Newton fails at the
 # smallest increment late in the stroke; README, "Double dome: known limits"). The demo then
 # says how far it got, still writes the report of the last converged state, and exits with
 # code 3 like `drape run`.
