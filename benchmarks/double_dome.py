@@ -24,7 +24,7 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument("--sizes", type=float, nargs="+", default=[12.5, 10.0, 7.5, 5.0],
                    help="element sizes (mm) of the mesh series (run on the largest --ranks)")
-    p.add_argument("--ranks", type=int, nargs="+", default=[1, 2], help="ranks compared at 5 mm")
+    p.add_argument("--ranks", type=int, nargs="+", default=[1, 2], help="ranks compared on the --reference mesh")
     p.add_argument("--case", default=str(REPO / "demos" / "double_dome.toml"))
     p.add_argument("--reference", type=float, default=5.0,
                    help="element size (mm) of the 1 vs 2 rank comparison (the benchmark: 5)")
