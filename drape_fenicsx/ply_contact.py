@@ -24,9 +24,19 @@ only, which gives every Jacobian block from D:
 
     dR_s/du_s = -m D,  dR_s/du_mj = dR_mj/du_s = xi_j m D,  dR_mj/du_mk = -xi_j xi_k m D.
 
-The Jacobian neglects the change of the projection (xi, n_m) itself (a standard
-simplification of penalty node-to-surface contact); Newton then converges slightly less
-than quadratically when the contact zone moves.
+With the projection (xi, n_m) frozen Newton converges only linearly wherever the master
+surface is curved or the slave slides within the increment (measured on a three-ply double
+dome: a residual ratio of 0.02-0.05 per iteration in the tail, and a stall on the 10 mm die
+fillet). So the projection is linearised too (``linearise_projection``, the default): UFL
+gives the partial derivatives of f with respect to the master fields (F_x = df/dx_m,
+F_n = df/dn_m, F_d = df/d(dx_m)), and the derivatives of the projection map
+(x_s, P_1..3) -> (xi, n_m, x_m, dx_m), a few lines of vector algebra, are taken by central
+differences in numpy (vectorised over all pairs). The chain rule then gives
+
+    df/du_b = D delta_bs + F_x dx_m/du_b + F_n dn_m/du_b + F_d d(dx_m)/du_b,
+    dR_s/du_b = -m df/du_b,      dR_mj/du_b = m (xi_j df/du_b + f (dxi_j/du_b)^T).
+
+A finite-difference check of the assembled contact Jacobian is in tests/test_ply_contact.py.
 """
 
 from __future__ import annotations
@@ -55,7 +65,8 @@ class PlyContact:
     """
 
     def __init__(self, laminate, law, k_n: float, eps: float, dt, h: float, reach: float = 3.0,
-                 friction_model: str = "regularised", jit_options=None, edge_tolerance: float = 0.25):
+                 friction_model: str = "regularised", jit_options=None, edge_tolerance: float = 0.25,
+                 linearise_projection: bool = True):
         self.lam = laminate
         self.comm = laminate.mesh.comm
         self.k_n, self.dt, self.h, self.reach = float(k_n), dt, float(h), float(reach)
@@ -67,6 +78,7 @@ class PlyContact:
         V = laminate.V
         self.V = V
         self.friction_model = friction_model
+        self.linearise_projection = bool(linearise_projection)
         imap = V.dofmap.index_map
         self.n_owned = imap.size_local
         self.n_local = imap.size_local + imap.num_ghosts
@@ -129,14 +141,16 @@ class PlyContact:
         self.laws = {}
         self.law = law
         uv = ufl.variable(lam.u)
+        # the master fields as variables: f is differentiated with respect to them too
+        xm, nm, dxm = ufl.variable(self.xm), ufl.variable(self.nm), ufl.variable(self.dxm)
         xs = lam.kin.X3 + uv
         dxs = uv - lam.u_prev
-        gap = ufl.dot(self.nm, xs - self.xm) - 0.5 * (lam.thickness + self.tm)
-        gap_prev = ufl.dot(self.nm, (xs - dxs) - (self.xm - self.dxm)) - 0.5 * (lam.thickness + self.tm)
+        gap = ufl.dot(nm, xs - xm) - 0.5 * (lam.thickness + self.tm)
+        gap_prev = ufl.dot(nm, (xs - dxs) - (xm - dxm)) - 0.5 * (lam.thickness + self.tm)
         law0 = law
         p = law0.normal_pressure(gap, self.k_n, gap_rate=(gap - gap_prev) / self.dt) \
             if hasattr(law0, "normal_pressure") else contact.contact_pressure(gap, self.k_n)
-        slip = contact.slip_increment(dxs - self.dxm, self.nm)
+        slip = contact.slip_increment(dxs - dxm, nm)
         slip_rate = ufl.sqrt(ufl.dot(slip, slip) + self.eps**2) / self.dt
         tau = law0.critical_stress(ufl.max_value(p, 0.0), slip_rate=slip_rate, temperature=lam.temperature, gap=gap,
                                    dt=self.dt, slip=slip, normal_traction=p)
@@ -147,13 +161,16 @@ class PlyContact:
             # elastic predictor / return mapping with the slave's friction history (forms/contact.py)
             self.t_hist = fem.Function(V, name="ply_friction_history")
             k_t = getattr(law0, "tangential_penalty", None) or self.k_n
-            t_f = contact.return_mapping_traction(self.t_hist, self.nm, slip, k_t, tau)
+            t_f = contact.return_mapping_traction(self.t_hist, nm, slip, k_t, tau)
         else:
             t_f = contact.friction_traction(tau, slip, self.eps)
-        f = self.active * (p * self.nm + t_f)
+        f = self.active * (p * nm + t_f)
         D = ufl.diff(f, uv)
         T3 = fem.functionspace(mesh, ("Lagrange", 1, (3, 3)))
         pts = V.element.interpolation_points
+        self._F_master = [(fem.Function(T3), fem.Expression(ufl.diff(f, var), T3.element.interpolation_points,
+                                                            jit_options=jit_options))
+                          for var in (xm, nm, dxm)] if self.linearise_projection else []
         self._f = fem.Function(V)
         self._D = fem.Function(T3)
         self._p = fem.Function(P1, name="ply_contact_pressure_MPa")
@@ -244,15 +261,10 @@ class PlyContact:
         tri = self.tri[self.pairs[ok]]
         P = X[tri]
         P0 = self._x_start[tri]  # the master triangle at the start of the increment
-        n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-        n /= np.linalg.norm(n, axis=1)[:, None]
         xs = X[self.global_nodes[sl]]
-        xi = _barycentric_in_plane(xs, P, n)
-        xi = np.clip(xi, -0.5, 1.5)
-        xi /= xi.sum(axis=1)[:, None]  # keep the partition of unity (x_m on the master plane)
-        xm = np.einsum("ni,nij->nj", xi, P)
-        dxm = xm - np.einsum("ni,nij->nj", xi, P0)
+        xi, n, xm, dxm = _project(xs, P, P0)
         self.xi = xi
+        self._geometry = (xs, P, P0)  # for the linearisation of the projection
         for f, vals in ((self.xm, xm), (self.dxm, dxm), (self.nm, n)):
             arr = f.x.array.reshape(-1, 3)
             arr[:] = 0.0
@@ -295,13 +307,28 @@ class PlyContact:
         self._D.interpolate(self._D_expr)
         ok = self.pairs >= 0
         sl = self.slaves[ok]
-        D = self._D.x.array.reshape(-1, 3, 3)[sl] * self.m[sl, None, None]
-        # R_a = w_a m f with w = (-1, xi_1, xi_2, xi_3); f depends on y = u_s - sum xi_j u_mj and
-        # dy/du_b = -w_b, so dR_a/du_b = -w_a w_b m D
+        m = self.m[sl]
+        D = self._D.x.array.reshape(-1, 3, 3)[sl]
+        # R_a = w_a m f with w = (-1, xi_1, xi_2, xi_3)
         w = np.column_stack([-np.ones(sl.size), self.xi])
-        coef = -(w[:, :, None] * w[:, None, :])
-        blocks = coef[:, :, :, None, None] * D[:, None, None, :, :]
-        return blocks.reshape(-1)
+        if not self.linearise_projection:
+            # f depends on y = u_s - sum xi_j u_mj only and dy/du_b = -w_b: dR_a/du_b = -w_a w_b m D
+            coef = -(w[:, :, None] * w[:, None, :])
+            return (coef[:, :, :, None, None] * (m[:, None, None] * D)[:, None, None, :, :]).reshape(-1)
+        F = []
+        for fn, expr in self._F_master:
+            fn.interpolate(expr)
+            F.append(fn.x.array.reshape(-1, 3, 3)[sl])
+        dxi, dn, dxm, ddxm = _projection_derivatives(*self._geometry)  # (n, 3, 4, 3) each
+        # df/du_b (n, b, 3, 3): the explicit slave dependence plus the chain through the projection
+        dfdu = np.einsum("nik,nkbc->nbic", F[0], dxm) + np.einsum("nik,nkbc->nbic", F[1], dn) \
+            + np.einsum("nik,nkbc->nbic", F[2], ddxm)
+        dfdu[:, 0] += D
+        blocks = w[:, :, None, None, None] * dfdu[:, None]  # (n, a, b, 3, 3)
+        self._f.interpolate(self._f_expr)
+        f = self._f.x.array.reshape(-1, 3)[sl]
+        blocks[:, 1:] += np.einsum("ni,njbc->njbic", f, dxi)  # master weights xi_j move too
+        return (m[:, None, None, None, None] * blocks).reshape(-1)
 
     # ------------------------------------------------------------------ outputs
     def record(self):
@@ -350,6 +377,42 @@ def _closest_points(p, tris):
     res = np.where(((d1 <= 0) & (d2 <= 0))[..., None], a, res)
     dist = np.linalg.norm(p - res, axis=-1)
     return res, dist
+
+
+def _project(xs, P, P0):
+    """Projection of slaves xs (n, 3) onto the planes of their master triangles P (n, 3, 3).
+
+    Returns xi (barycentric coordinates, clipped to [-0.5, 1.5] and renormalised so x_m stays
+    on the master plane), the unit normal n, the master point x_m = sum xi_j P_j and its
+    displacement over the increment dx_m = sum xi_j (P_j - P0_j) (P0: the triangle at the
+    start of the increment).
+    """
+    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    xi = np.clip(_barycentric_in_plane(xs, P, n), -0.5, 1.5)
+    xi /= xi.sum(axis=1)[:, None]
+    xm = np.einsum("ni,nij->nj", xi, P)
+    dxm = xm - np.einsum("ni,nij->nj", xi, P0)
+    return xi, n, xm, dxm
+
+
+def _projection_derivatives(xs, P, P0, h=1e-5):
+    """d(xi, n, x_m, dx_m)/d(node b, component c) for b = slave, master 1..3, by central differences.
+
+    Each output has shape (n, 3, 4, 3): (pair, output component, node b, coordinate c). The
+    map is a few products and one normalisation, smooth away from the clip of xi; h in mm
+    (positions are O(100 mm): the round-off error is ~1e-9 relative).
+    """
+    Y = np.concatenate([xs[:, None, :], P], axis=1)  # (n, 4, 3)
+    out = [np.empty((xs.shape[0], 3, 4, 3)) for _ in range(4)]
+    for b in range(4):
+        for c in range(3):
+            Yp, Ym = Y.copy(), Y.copy()
+            Yp[:, b, c] += h
+            Ym[:, b, c] -= h
+            for o, vp, vm in zip(out, _project(Yp[:, 0], Yp[:, 1:], P0), _project(Ym[:, 0], Ym[:, 1:], P0)):
+                o[:, :, b, c] = (vp - vm) / (2.0 * h)
+    return out
 
 
 def _barycentric_in_plane(x, P, n):

@@ -65,3 +65,70 @@ def test_rotated_top_ply_on_its_own_mesh_slides_the_same():
 def test_two_ply_drag_on_two_ranks():
     forces, muN, _ = _two_ply_drag(MPI.COMM_WORLD, 0.3, steps=6)
     assert np.all(np.abs(forces[:, 1] / muN - 1.0) < 0.02)
+
+
+def _contact_jacobian_error(linearise):
+    """|K_c d - FD(R_c, d)| / |FD| for the ply-ply contact alone, at a curved, sliding state."""
+    from dolfinx.fem import petsc as fem_petsc
+    from petsc4py import PETSc
+
+    comm = MPI.COMM_WORLD
+    _, _, model = _two_ply_drag(comm, 0.3, steps=2)
+    pc = model.ply_contact
+    pc.linearise_projection = linearise
+    lam = model.ply
+    model.set_increment(1.5, 0.5)  # pairs from the converged state
+    X = lam.reference_points()
+    top = lam.node_layer == 1
+    u0 = lam.u_prev.x.array.reshape(-1, 3).copy()
+    # curve the whole stack (a bump rotates the master normals), stretch the bottom ply in
+    # plane (its increment varies along a triangle), press the top in and slide it by 1 mm
+    u0[:, 2] += 3.0 * np.sin(np.pi * X[:, 0] / 60.0) * np.cos(np.pi * X[:, 1] / 40.0)
+    u0[~top, 0] += 0.01 * X[~top, 0] + 0.004 * X[~top, 1]
+    u0[top, 0] += 1.0
+    u0[top, 2] -= 0.05
+    u0 = u0.reshape(-1)
+    gdof = np.repeat(3 * pc.global_nodes, 3) + np.tile(np.arange(3), pc.n_local)
+    d = np.sin(12.9898 * gdof) + 0.5 * np.cos(4.1414 * gdof)  # same on every rank (ghosts)
+
+    def residual(u):
+        lam.u.x.array[:] = u
+        pc.update_fields()
+        b = fem_petsc.create_vector(lam.V)
+        b.set(0.0)
+        pc.add_residual(b)
+        r = b.array_r.copy()
+        b.destroy()
+        return r
+
+    h = 1e-6
+    fd = (residual(u0 + h * d) - residual(u0 - h * d)) / (2.0 * h)
+    residual(u0)  # the state of the linearisation
+    n = 3 * pc.n_owned
+    K = PETSc.Mat().create(comm=comm)
+    K.setSizes(((n, 3 * pc.N), (n, 3 * pc.N)))
+    K.setType(PETSc.Mat.Type.AIJ)
+    K.setPreallocationCOO(pc.coo_rows, pc.coo_cols)
+    K.setValuesCOO(pc.jacobian_values(), addv=PETSc.InsertMode.INSERT_VALUES)
+    K.assemble()
+    dv, y = K.createVecs()
+    dv.array[:] = d[:n]
+    K.mult(dv, y)
+    err = comm.allreduce(float(np.sum((y.array_r - fd) ** 2)))
+    ref = comm.allreduce(float(np.sum(fd**2)))
+    for obj in (K, dv, y):
+        obj.destroy()
+    assert ref > 0 and comm.allreduce(int((pc._p.x.array >= 0).size)) > 0
+    return np.sqrt(err / ref)
+
+
+def test_ply_contact_jacobian_matches_finite_differences():
+    """The contact Jacobian with the projection linearised is the derivative of the residual.
+
+    On a curved stack with 1 mm of slip in the increment, frozen projection (xi, n_m) is off by
+    percents (Newton then converges linearly); the linearised one matches central differences.
+    """
+    exact = _contact_jacobian_error(True)
+    frozen = _contact_jacobian_error(False)
+    assert exact < 1e-5, exact
+    assert frozen > 100 * exact, (frozen, exact)
