@@ -349,6 +349,8 @@ class SolverSpec(Strict):
     min_increment_s: float = Field(1e-4, gt=0, **_range("> 0 s and <= initial_increment_s"))
     max_increment_s: float = Field(0.25, gt=0, **_range(">= initial_increment_s"))
     damping_Ns_per_mm3: float = Field(1e-6, ge=0, **_range(">= 0 N s/mm^3"))
+    # inertia of the areal mass times this factor (0 = quasi-static, no inertia term)
+    mass_scaling: float = Field(0.0, ge=0, le=1e6, **_range("0 <= factor <= 1e6"))
     friction_regularisation_mm: float = Field(0.01, gt=0, le=1, **_range("0 < eps <= 1 mm"))
     # slip-rate form (mm/s): eps = v_eps * dt, friction independent of the step size; when
     # given it replaces friction_regularisation_mm (see drape_fenicsx.model.FormingModel)

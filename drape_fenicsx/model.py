@@ -103,7 +103,7 @@ class FormingModel:
     def __init__(self, ply, tools, *, gravity=None, damping=1e-6, friction_regularisation=0.01,
                  penalty_factor=0.1, pressure=None, clamp_tag=None, dirichlet=(), bending=True,
                  predictor=True, ply_ply_law=None, ply_ply_friction=0.2, friction_model="regularised",
-                 jit_options=None, extras=(), friction_regularisation_rate=None):
+                 jit_options=None, extras=(), friction_regularisation_rate=None, mass_scaling=0.0):
         self.ply, self.tools = ply, list(tools)
         self.comm = ply.mesh.comm
         # generated kernels at -O3 for this CPU: membrane/contact Jacobians assemble ~1.5x faster
@@ -152,6 +152,13 @@ class FormingModel:
             Pi += body.gravity_potential(u, ply.areal_mass, self.gravity) * dx1
         if self.damping > 0:
             Pi += body.damping_potential(u, ply.u_prev, self.damping, self.dt) * dxv
+        # inertia of the (scaled) areal mass: a regularisation of limit points, see forms/body.py
+        self.mass_scaling = float(mass_scaling)
+        self.v_prev = None
+        if self.mass_scaling > 0 and ply.has_mass:
+            self.v_prev = fem.Function(V, name="velocity_previous")
+            self.inertial_mass = self.mass_scaling * ply.areal_mass
+            Pi += body.inertia_potential(u, ply.u_prev, self.v_prev, self.inertial_mass, self.dt) * dxv
         self.activity = getattr(ply, "activity", None)
         if self.activity is not None:  # plies of later stages are held flat by stiff springs
             k_hold = self.auto_penalty(1.0)
@@ -347,6 +354,11 @@ class FormingModel:
         if self.damping > 0:
             vel = (self.ply.u - self.ply.u_prev) / self.dt
             self.damping_force_forms = [fem.form(self.damping * vel[i] * self.dxv, jit_options=jit) for i in range(3)]
+        self.inertia_force_forms = []
+        if self.v_prev is not None:
+            acc = (self.ply.u - self.ply.u_prev - self.dt * self.v_prev) / self.dt**2
+            self.inertia_force_forms = [fem.form(self.inertial_mass * acc[i] * self.dxv, jit_options=jit)
+                                        for i in range(3)]
 
     # ------------------------------------------------------------------ stepping
     def set_active_layers(self, layers):
@@ -379,6 +391,8 @@ class FormingModel:
             self.bending.start_increment()
         if self.ply_contact is not None:  # re-pair slaves and masters where the plies are now
             self.ply_contact.new_increment()
+        if self.v_prev is not None:  # v_n of the inertia term (0 at the start or after a restart from rest)
+            self.v_prev.x.array[:] = 0.0 if self._velocity is None else self._velocity
         if self.predictor and self._velocity is not None:
             self.ply.u.x.array[:] += dt * self._velocity
             for tt in self.force_controlled():
@@ -496,6 +510,10 @@ class FormingModel:
     def press_force(self, tt) -> float:
         """Force along the tool's motion direction (what the press measures), N."""
         return self._sum(tt.press_force_form)
+
+    def inertia_force(self) -> np.ndarray:
+        """Net inertial force of the (scaled) mass over the last step (N)."""
+        return np.array([self._sum(f) for f in self.inertia_force_forms]) if self.inertia_force_forms else np.zeros(3)
 
     def damping_force(self) -> np.ndarray:
         return np.array([self._sum(f) for f in self.damping_force_forms]) if self.damping_force_forms else np.zeros(3)

@@ -89,7 +89,7 @@ def model_options(s) -> dict:
     """``FormingModel`` keyword arguments from a case's ``[solver]`` table (``SolverSpec``)."""
     return dict(damping=s.damping_Ns_per_mm3, friction_regularisation=s.friction_regularisation_mm,
                 friction_regularisation_rate=s.friction_regularisation_mm_s, penalty_factor=s.penalty_factor,
-                friction_model=s.friction_model)
+                friction_model=s.friction_model, mass_scaling=s.mass_scaling)
 
 
 def build_simulation(case: Case, materials: dict, comm=MPI.COMM_WORLD, case_file=None, output_dir=None,

@@ -130,6 +130,8 @@ class Simulation:
         row["max_shear_angle_deg"] = m.max_shear_angle_deg()
         if m.damping_force_forms:
             row["damping_force_N"] = float(np.linalg.norm(m.damping_force()))
+        if m.inertia_force_forms:
+            row["inertia_force_N"] = float(np.linalg.norm(m.inertia_force()))
         self.history.append(row)
         if self.writer is not None:
             self.writer.add_row(row)
@@ -297,6 +299,7 @@ class Simulation:
             key = f"{tt.tool.name}_force_N"
             peak[tt.tool.name] = max((abs(r[key]) for r in self.history), default=0.0)
         damping = max((r.get("damping_force_N", 0.0) for r in self.history), default=0.0)
+        inertia = max((r.get("inertia_force_N", 0.0) for r in self.history), default=0.0)
         main = peak.get(self.stroke_tool, 0.0) if self.stroke_tool else 0.0
         return {
             "case_file": self.case_file,
@@ -311,6 +314,8 @@ class Simulation:
             "contact_penalty_N_mm3": {tt.tool.name: tt.k_n for tt in m.tool_terms},
             "max_damping_force_N": damping,
             "damping_to_punch_force_ratio": damping / main if main > 0 else None,
+            "max_inertia_force_N": inertia,
+            "inertia_to_punch_force_ratio": inertia / main if main > 0 else None,
             "increments": self.increments,
             "cutbacks": self.control.total_cutbacks,
             "newton_iterations": self.solver.total_iterations,

@@ -1,4 +1,4 @@
-"""Body and surface loads, and the numerical damping of a free-floating blank."""
+"""Body and surface loads, inertia, and the numerical damping of a free-floating blank."""
 
 import ufl
 
@@ -17,6 +17,19 @@ def damping_potential(u, u_prev, coefficient, dt):
     """
     du = u - u_prev
     return coefficient / (2.0 * dt) * ufl.dot(du, du)
+
+
+def inertia_potential(u, u_prev, v_prev, areal_mass, dt):
+    """Backward-Euler incremental potential of the ply's inertia, m_A/(2 dt^2) |u - u_n - dt v_n|^2.
+
+    m_A in t/mm^2 (N s^2/mm^3), v_n the velocity of the last step (mm/s). Its derivative is
+    m_A (v - v_n)/dt, the inertial force per area with v = (u - u_n)/dt. In a quasi-static
+    forming run it is a regularisation (usually with the mass scaled up, as explicit forming
+    codes do): where the equilibrium path has a limit point (a wrinkle snapping through) the
+    step still has a solution, and at the normal step sizes the term is negligible.
+    """
+    a = u - u_prev - dt * v_prev
+    return areal_mass / (2.0 * dt**2) * ufl.dot(a, a)
 
 
 def follower_pressure_residual(kin, pressure, v):
