@@ -19,8 +19,8 @@ $(STAMP): requirements.txt pyproject.toml
 	@touch $(STAMP)
 
 # the default case: the double dome, [0/90/0] stack, full stroke. DD_H = element size in mm:
-# 20 (about 30 s of stepping) is a first look, 15 also forms the full stroke (about 85 s);
-# 10 stopped at 50.2 of 52 mm and the benchmark's 5 is slow (README, "Double dome: known limits")
+# 20 (about 30 s of stepping) is a first look, 15 (about 75 s) and 10 (10-14 min) also form the
+# full stroke; the benchmark's 5 is slow (README, "Double dome: known limits")
 DD_H ?= 20
 demo: $(STAMP)
 	$(MPIRUN) -n $(NP) $(PY) demos/double_dome.py $(DD_H)

@@ -14,10 +14,10 @@
 # mpirun -n 2 python demos/double_dome.py 20         # coarse: `make demo`, about a minute
 # ```
 #
-# Meshes of 10 mm and finer currently stop before the end of the stroke (Newton fails at the
-# smallest increment late in the stroke; README, "Double dome: known limits"). The demo then
-# says how far it got, still writes the report of the last converged state, and exits with
-# code 3 like `drape run`.
+# Meshes of 20, 15 and 10 mm form the full stroke (10 mm in 10-14 min); 5 mm is slow (README,
+# "Double dome: known limits"). If a run stops early (Newton fails at the smallest increment)
+# the demo says how far it got, still writes the report of the last converged state, and
+# exits with code 3 like `drape run`.
 #
 # Units throughout: mm, N, s, MPa, degrees Celsius.
 
