@@ -24,10 +24,12 @@ only, which gives every Jacobian block from D:
 
     dR_s/du_s = -m D,  dR_s/du_mj = dR_mj/du_s = xi_j m D,  dR_mj/du_mk = -xi_j xi_k m D.
 
-With the projection (xi, n_m) frozen Newton converges only linearly wherever the master
-surface is curved or the slave slides within the increment (measured on a three-ply double
-dome: a residual ratio of 0.02-0.05 per iteration in the tail, and a stall on the 10 mm die
-fillet). So the projection is linearised too (``linearise_projection``, the default): UFL
+With the projection (xi, n_m) frozen, the Jacobian is not the derivative of the residual
+wherever the master surface is curved or the slave slides within the increment (30 % off on
+the curved, sliding state of the test below); Newton then converges linearly (a residual
+ratio of 0.02-0.05 per iteration in the tail on a three-ply double dome). So the projection
+is linearised too (``linearise_projection``, the default; 15 mm double dome: 55 increments /
+629 Newton iterations instead of 77 / 801). UFL
 gives the partial derivatives of f with respect to the master fields (F_x = df/dx_m,
 F_n = df/dn_m, F_d = df/d(dx_m)), and the derivatives of the projection map
 (x_s, P_1..3) -> (xi, n_m, x_m, dx_m), a few lines of vector algebra, are taken by central

@@ -125,8 +125,8 @@ def _contact_jacobian_error(linearise):
 def test_ply_contact_jacobian_matches_finite_differences():
     """The contact Jacobian with the projection linearised is the derivative of the residual.
 
-    On a curved stack with 1 mm of slip in the increment, frozen projection (xi, n_m) is off by
-    percents (Newton then converges linearly); the linearised one matches central differences.
+    On a curved stack with 1 mm of slip in the increment the frozen projection (xi, n_m) is 30 %
+    off (Newton then converges linearly); the linearised one matches central differences.
     """
     exact = _contact_jacobian_error(True)
     frozen = _contact_jacobian_error(False)
