@@ -132,3 +132,9 @@ def test_ply_contact_jacobian_matches_finite_differences():
     frozen = _contact_jacobian_error(False)
     assert exact < 1e-5, exact
     assert frozen > 100 * exact, (frozen, exact)
+
+
+@pytest.mark.mpi
+def test_ply_contact_jacobian_matches_finite_differences_on_two_ranks():
+    """The same check with masters and slaves split over ranks (pairs cross the partition)."""
+    assert _contact_jacobian_error(True) < 1e-5
