@@ -80,7 +80,8 @@ class PlyContact:
         V = laminate.V
         self.V = V
         self.friction_model = friction_model
-        self.linearise_projection = bool(linearise_projection)
+        self._F_master = []  # compiled below only when the projection is linearised
+        self._linearise = bool(linearise_projection)
         imap = V.dofmap.index_map
         self.n_owned = imap.size_local
         self.n_local = imap.size_local + imap.num_ghosts
@@ -172,7 +173,7 @@ class PlyContact:
         pts = V.element.interpolation_points
         self._F_master = [(fem.Function(T3), fem.Expression(ufl.diff(f, var), T3.element.interpolation_points,
                                                             jit_options=jit_options))
-                          for var in (xm, nm, dxm)] if self.linearise_projection else []
+                          for var in (xm, nm, dxm)] if self._linearise else []
         self._f = fem.Function(V)
         self._D = fem.Function(T3)
         self._p = fem.Function(P1, name="ply_contact_pressure_MPa")
@@ -196,6 +197,19 @@ class PlyContact:
         for g, d in parts:
             U[g] = d
         return self.X_ref + U
+
+    @property
+    def linearise_projection(self) -> bool:
+        """Whether the Jacobian differentiates the projection (xi, n_m); see the module docstring."""
+        return self._linearise
+
+    @linearise_projection.setter
+    def linearise_projection(self, value: bool):
+        # switching on needs the master-field derivative Expressions, compiled at construction
+        if value and not self._F_master:
+            raise ValueError("PlyContact was built with linearise_projection=False: "
+                             "construct it with linearise_projection=True to switch it on")
+        self._linearise = bool(value)
 
     def new_increment(self):
         """Pair every owned slave with a master triangle (closest point, nearest lower ply)."""
