@@ -39,8 +39,11 @@ test-mpi: $(STAMP)
 benchmark: $(STAMP)
 	$(PY) benchmarks/hemisphere.py
 
+# The set that finishes today (~20 min); DD_BENCH_ARGS= runs the issue-3 benchmark itself
+# (5 mm, 1 vs 2 ranks, 12.5-5 mm series), which does not finish in reasonable time yet.
+DD_BENCH_ARGS ?= --reference 20 --sizes 25 20 15 10
 benchmark-double-dome: $(STAMP)
-	$(PY) benchmarks/double_dome.py
+	$(PY) benchmarks/double_dome.py $(DD_BENCH_ARGS)
 
 clean:
 	rm -rf results .pytest_cache

@@ -8,8 +8,9 @@ reports 1.5-2.5 h for this class of run in AniForm on a quad-core Xeon).
 
 Run: ``.venv/bin/python benchmarks/double_dome.py [--sizes 12 10 7.5 5] [--ranks 1 2]``.
 The full default set takes long (every size is a full-stroke run); ``--quick`` runs only
-the 5 mm case on 2 ranks; ``--reference 20 --sizes 25 20 15`` is the set that finishes in
-minutes today (the rank comparison on the 20 mm mesh).
+the 5 mm case on 2 ranks (it does not finish in reasonable time today, see
+``benchmarks/DOUBLE_DOME.md``); ``--reference 20 --sizes 25 20 15 10`` is the set that
+finishes today, in about 20 min (the rank comparison on the 20 mm mesh; 10 mm takes most of it).
 """
 
 import argparse
