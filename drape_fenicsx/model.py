@@ -356,7 +356,7 @@ class FormingModel:
             self.damping_force_forms = [fem.form(self.damping * vel[i] * self.dxv, jit_options=jit) for i in range(3)]
         self.inertia_force_forms = []
         if self.v_prev is not None:
-            acc = (self.ply.u - self.ply.u_prev - self.dt * self.v_prev) / self.dt**2
+            acc = body.velocity_change_increment(self.ply.u, self.ply.u_prev, self.v_prev, self.dt) / self.dt**2
             self.inertia_force_forms = [fem.form(self.inertial_mass * acc[i] * self.dxv, jit_options=jit)
                                         for i in range(3)]
 

@@ -28,8 +28,13 @@ def inertia_potential(u, u_prev, v_prev, areal_mass, dt):
     codes do): where the equilibrium path has a limit point (a wrinkle snapping through) the
     step still has a solution, and at the normal step sizes the term is negligible.
     """
-    a = u - u_prev - dt * v_prev
+    a = velocity_change_increment(u, u_prev, v_prev, dt)
     return areal_mass / (2.0 * dt**2) * ufl.dot(a, a)
+
+
+def velocity_change_increment(u, u_prev, v_prev, dt):
+    """u - u_n - dt v_n = dt (v - v_n): divided by dt^2 it is the backward-Euler acceleration."""
+    return u - u_prev - dt * v_prev
 
 
 def follower_pressure_residual(kin, pressure, v):

@@ -118,7 +118,7 @@ def _contact_jacobian_error(linearise):
     ref = comm.allreduce(float(np.sum(fd**2)))
     for obj in (K, dv, y):
         obj.destroy()
-    assert ref > 0 and comm.allreduce(int((pc._p.x.array >= 0).size)) > 0
+    assert ref > 0 and comm.allreduce(int((pc.pairs >= 0).sum())) > 0  # slaves are paired
     return np.sqrt(err / ref)
 
 
