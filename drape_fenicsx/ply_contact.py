@@ -80,7 +80,6 @@ class PlyContact:
         V = laminate.V
         self.V = V
         self.friction_model = friction_model
-        self._F_master = []  # compiled below only when the projection is linearised
         self._linearise = bool(linearise_projection)
         imap = V.dofmap.index_map
         self.n_owned = imap.size_local
@@ -171,6 +170,7 @@ class PlyContact:
         D = ufl.diff(f, uv)
         T3 = fem.functionspace(mesh, ("Lagrange", 1, (3, 3)))
         pts = V.element.interpolation_points
+        # dF/d(master fields), compiled only when the projection is linearised (see the setter)
         self._F_master = [(fem.Function(T3), fem.Expression(ufl.diff(f, var), T3.element.interpolation_points,
                                                             jit_options=jit_options))
                           for var in (xm, nm, dxm)] if self._linearise else []
