@@ -6,7 +6,7 @@ time, wall time, the 1- vs 2-rank agreement and the fitted exponent p of wall ~ 
 Target: the 5 mm case in at most 120 s wall on 2 ranks of this 2-core machine (seed 000
 reports 1.5-2.5 h for this class of run in AniForm on a quad-core Xeon).
 
-Run: ``.venv/bin/python benchmarks/double_dome.py [--sizes 12 10 7.5 5] [--ranks 1 2]``.
+Run: ``.venv/bin/python benchmarks/double_dome.py [--sizes 12.5 10 7.5 5] [--ranks 1 2]``.
 The full default set takes long (every size is a full-stroke run); ``--quick`` runs only
 the 5 mm case on 2 ranks (it does not finish in reasonable time today, see
 ``benchmarks/DOUBLE_DOME.md``); ``--reference 20 --sizes 25 20 15 10`` is the set that
