@@ -6,7 +6,8 @@ Per Newton iterate:
   B   = dh/du              rectangular matrix (curvature DOFs x displacement DOFs),
   C   = B^T diag(d2W/dkappa2 / m_a) B   via MatPtAP (pattern reused),
 and the full Jacobian is C + A, A holding every UFL term (incl. the geometric part of
-bending). B is assembled into the one-ring pattern of a cell form: the facet kernels also
+bending). The operator is the bending term of a ``FormingModel`` (``drape_fenicsx.terms``): its
+``residual`` is the UFL pairing of the frozen moments with the curvature variation. B is assembled into the one-ring pattern of a cell form: the facet kernels also
 produce exact zeros for the two apex nodes of each edge, which are dropped, so C has the
 two-ring stencil rather than a four-ring one.
 """
@@ -20,6 +21,7 @@ from dolfinx.fem import petsc as fem_petsc
 from petsc4py import PETSc
 
 from drape_fenicsx.forms.bending import curvature_pairing, lumped_area
+from drape_fenicsx.terms.base import State, Term
 
 
 def _ghost_update_add(vec):
@@ -27,8 +29,13 @@ def _ghost_update_add(vec):
     vec.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
 
 
-class BendingOperator:
+class BendingOperator(Term):
     """Nodal-curvature bending of the plies carried by displacement ``kin.u``.
+
+    Attributes: ``law``, ``D`` (per node), ``m`` (lumped nodal areas), ``kappa`` / ``mu``
+    (nodal curvature and moment Functions), ``kappa_prev`` (curvature at the start of the
+    increment, for rate and history laws), ``clamp_ds`` (measure of the clamped edges or None),
+    ``dt`` (increment length, s).
 
     Args:
         kin: PlyKinematics of the displacement field.
@@ -38,8 +45,11 @@ class BendingOperator:
         clamp_ds: ds measure on clamped edges, or None.
     """
 
+    name = "bending"
+
     def __init__(self, kin, law, D_nodes, clamp_ds=None, jit_options=None):
         u = kin.u
+        self.clamp_ds = clamp_ds
         V = u.function_space
         mesh = V.mesh
         self.law = law
@@ -83,12 +93,28 @@ class BendingOperator:
         self._kappa_accepted = self.kappa_prev.copy()
         self.dt = 1.0
 
+    # ------------------------------------------------------------------ term hooks
+    def start_increment(self, t_new, dt):
+        self.dt = dt
+        self.kappa_prev = self._kappa_accepted.copy()
+
     def accept(self):
-        """Store the converged curvatures (called by the model when a step is accepted)."""
+        """Curvatures of the converged state become the accepted ones."""
+        self.update()
         self._kappa_accepted = self.kappa.x.array.reshape(-1, 3).copy()
 
-    def start_increment(self):
-        self.kappa_prev = self._kappa_accepted.copy()
+    def state(self) -> State:
+        st = State(nodal={"kappa_accepted": (self.T, self._kappa_accepted.reshape(-1, 3)),
+                          "kappa_prev": (self.T, self.kappa_prev.reshape(-1, 3))},
+                   scalars={"dt": float(self.dt)})
+        return st.add("kappa", self.kappa).add("mu", self.mu)
+
+    def restore(self, state: State):
+        self._kappa_accepted = np.asarray(state.nodal["kappa_accepted"][1]).reshape(-1, 3).copy()
+        self.kappa_prev = np.asarray(state.nodal["kappa_prev"][1]).reshape(-1, 3).copy()
+        state.put("kappa", self.kappa)
+        state.put("mu", self.mu)
+        self.dt = state.scalars["dt"]
 
     # ------------------------------------------------------------------ residual side
     def update(self):

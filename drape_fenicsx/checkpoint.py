@@ -1,25 +1,22 @@
 """Checkpoint and restart of a forming run (``[output] checkpoint_every``, ``drape run --resume``).
 
 A checkpoint holds everything the next increment needs, so a resumed run repeats exactly the
-arithmetic of an uninterrupted one:
-
-* nodal state of the blank: displacement u, u_prev (start of the last increment), the last
-  accepted state and the predictor velocity; the friction history of every return-mapping
-  tool; the ply-ply contact friction history t_hist and accumulated slip; the bending
-  curvatures (accepted, previous, current) of history / rate bending laws;
-  plus any ``(name, fem.Function)`` a model lists in ``model.checkpoint_functions``;
-* scalars: time, increment length, the state of process add-ons (``checkpoint_state()``), every tool's travel / previous / accepted travel /
-  velocity / target force (force control), the increment control (dt, cut-back counters),
-  Newton totals, the history rows, the active layers of sequential forming, and the wall
-  time spent so far.
+arithmetic of an uninterrupted one. Every object with state says what it is: the model
+(displacement, start-of-increment and accepted state, predictor velocity, clock, active
+layers), each of its terms (tool travels and friction histories, bending curvatures, ply-ply
+friction history and slip, process add-ons), the solver (Newton totals), the increment
+control and the simulation (history rows, stages) give ``state()`` and take it back with
+``restore(state)`` (``drape_fenicsx.terms.State``: nodal arrays with their function space, and
+JSON-able scalars). This module only stores and maps them; a new state variable is written by
+adding it to its owner's ``state()``.
 
 Format (own, no extra dependency): ``<results>/checkpoints/inc_<n>/``
 
-    rank<r>.npz     owned nodes of rank r: ``keys`` = input (mesh-file) index of each node,
-                    one array per nodal quantity; independent of the partition, so a run
-                    may be resumed on another number of ranks
-    manifest.json   scalars + list of rank files; written last, atomically (rename):
-                    a checkpoint exists only when its manifest does
+    rank<r>.npz     owned nodes of rank r, one array ``<owner>/<name>`` per nodal quantity and
+                    ``<owner>/<name>@keys`` = input (mesh-file) index of each node; independent
+                    of the partition, so a run may be resumed on another number of ranks
+    manifest.json   scalars per owner + list of rank files; written last, atomically
+                    (rename): a checkpoint exists only when its manifest does
 
 Only the two newest complete checkpoints are kept.
 """
@@ -35,8 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from drape_fenicsx.output import _json_default
+from drape_fenicsx.terms.base import State
 
-FORMAT = 1
+FORMAT = 2
 KEEP = 2
 
 
@@ -83,103 +81,16 @@ def latest(results_dir) -> Path | None:
     return None
 
 
-# ---------------------------------------------------------------------------- state of a model
-def _nodal_items(sim, reading=False):
-    """[(name, space, getter, setter)] of every nodal quantity; arrays are (n_local, bs)."""
+# ---------------------------------------------------------------------------- who holds state
+def owners(sim):
+    """(key, object) of everything with ``state()`` / ``restore(state)`` in a run, in restore order."""
     m = sim.model
-    ply = m.ply
-    V = ply.V
-    items = []
-
-    def fn_item(name, f):
-        bs = f.function_space.dofmap.index_map_bs
-
-        def get():
-            return f.x.array.reshape(-1, bs)
-
-        def put(a):
-            f.x.array[:] = a.ravel()
-        items.append((name, f.function_space, get, put))
-
-    fn_item("u", ply.u)
-    fn_item("u_prev", ply.u_prev)
-
-    def get_acc():
-        a = m._u_accepted if m._u_accepted is not None else ply.u.x.array
-        return a.reshape(-1, 3)
-
-    def put_acc(a):
-        m._u_accepted = a.ravel().copy()
-    items.append(("u_accepted", V, get_acc, put_acc))
-    if m._velocity is not None or reading:  # (no velocity before the first increment)
-        def put_vel(a):
-            m._velocity = a.ravel().copy()
-        items.append(("velocity", V, lambda: m._velocity.reshape(-1, 3), put_vel))
-    for tt in m.tool_terms:
-        if getattr(tt, "friction_history", None) is not None:
-            fn_item(f"friction_history.{tt.tool.name}", tt.friction_history)
-    b = m.bending
-    if b is not None:
-        bs = 3
-
-        def acc_get():
-            return b._kappa_accepted.reshape(-1, bs)
-
-        def acc_put(a):
-            b._kappa_accepted = a.reshape(-1, bs).copy()
-
-        def prev_get():
-            return b.kappa_prev.reshape(-1, bs)
-
-        def prev_put(a):
-            b.kappa_prev = a.reshape(-1, bs).copy()
-        items.append(("bending.kappa_accepted", b.T, acc_get, acc_put))
-        items.append(("bending.kappa_prev", b.T, prev_get, prev_put))
-        fn_item("bending.kappa", b.kappa)
-        fn_item("bending.mu", b.mu)
-    pc = m.ply_contact
-    if pc is not None:
-        if pc.t_hist is not None:
-            fn_item("ply_contact.t_hist", pc.t_hist)
-
-        def slip_get():
-            full = np.zeros(pc.n_local)
-            full[: pc.n_owned] = pc.slip_accumulated
-            return full.reshape(-1, 1)
-
-        def slip_put(a):
-            pc.slip_accumulated = a.ravel()[: pc.n_owned].copy()
-        items.append(("ply_contact.slip_accumulated", V, slip_get, slip_put))
-    for name, f in getattr(m, "checkpoint_functions", ()):  # process features of other modules
-        fn_item(f"extra.{name}", f)
-    return items
-
-
-def _scalars(sim) -> dict:
-    m, c, s = sim.model, sim.control, sim.solver
-    tools = {}
-    for tt in m.tool_terms:
-        tools[tt.tool.name] = {"s": float(tt.s.value), "s_prev": float(tt.s_prev.value),
-                               "s_accepted": float(tt.s_accepted), "velocity": float(tt.velocity),
-                               "target_force": float(tt.target_force)}
-    out = {
-        "time": float(m.time), "t_new": float(getattr(m, "t_new", m.time)), "dt_constant": float(m.dt.value),
-        "tools": tools,
-        "pressure": None if m.pressure is None else float(m.pressure.value),
-        "bending_dt": None if m.bending is None else float(m.bending.dt),
-        "control": {"dt": c.dt, "cutbacks": c.cutbacks, "total_cutbacks": c.total_cutbacks, "steady": c.steady},
-        "solver": {"total_iterations": s.total_iterations, "timings": dict(s.timings),
-                   "relaxed_increments": s.relaxed_increments},
-        "increments": sim.increments,
-        "history": sim.history,
-        "active_layers": sorted(int(k) for k in sim._active),
-        "ply_active_layers": (sorted(int(k) for k in m.ply.active_layers)
-                              if getattr(m.ply, "active_layers", None) is not None else None),
-        # process add-ons with a history of their own expose checkpoint_state() / restore_state(d)
-        "extras": [ex.checkpoint_state() if hasattr(ex, "checkpoint_state") else None
-                   for ex in getattr(m, "extras", ())],
-    }
-    return out
+    yield "model", m
+    for term in m.terms:
+        yield f"term.{term.name}", term
+    yield "solver", sim.solver
+    yield "control", sim.control
+    yield "simulation", sim
 
 
 def write(sim, results_dir, wall_time_s: float, digest: str | None = None) -> Path:
@@ -191,15 +102,21 @@ def write(sim, results_dir, wall_time_s: float, digest: str | None = None) -> Pa
         shutil.rmtree(d, ignore_errors=True)  # a half-written one of an earlier attempt
         d.mkdir(parents=True, exist_ok=True)
     comm.barrier()
-    arrays = {}
+    arrays, scalars, unset = {}, {}, []
     keys_cache = {}
-    for name, space, get, _ in _nodal_items(sim):
-        sid = id(space)
-        if sid not in keys_cache:
-            keys_cache[sid] = (node_keys(space), space.dofmap.index_map.size_local)
-        keys, n_owned = keys_cache[sid]
-        arrays[name] = np.ascontiguousarray(get()[:n_owned])
-        arrays[f"{name}@keys"] = keys[:n_owned]
+    for owner, obj in owners(sim):
+        st = obj.state()
+        scalars[owner] = st.scalars
+        for name, (space, values) in st.nodal.items():
+            if values is None:  # not set yet (e.g. no velocity before the first increment)
+                unset.append(f"{owner}/{name}")
+                continue
+            sid = id(space)
+            if sid not in keys_cache:
+                keys_cache[sid] = (node_keys(space), space.dofmap.index_map.size_local)
+            keys, n_owned = keys_cache[sid]
+            arrays[f"{owner}/{name}"] = np.ascontiguousarray(np.asarray(values)[:n_owned])
+            arrays[f"{owner}/{name}@keys"] = keys[:n_owned]
     fname = f"rank{comm.rank:04d}.npz"
     tmp = d / (fname + ".tmp.npz")
     np.savez(tmp, **arrays)
@@ -209,7 +126,7 @@ def write(sim, results_dir, wall_time_s: float, digest: str | None = None) -> Pa
     comm.barrier()
     if comm.rank == 0:
         meta = {"format": FORMAT, "ranks": comm.size, "rank_files": [f"rank{r:04d}.npz" for r in range(comm.size)],
-                "case_digest": digest, "wall_time_s": wall_time_s, "state": _scalars(sim)}
+                "case_digest": digest, "wall_time_s": wall_time_s, "state": scalars, "unset": unset}
         tmp = d / "manifest.json.tmp"
         with open(tmp, "w") as f:
             json.dump(meta, f, indent=1, default=_json_default)
@@ -236,56 +153,42 @@ def read(sim, directory, digest: str | None = None, case_file=None) -> dict:
         raise CaseError(case_file, "--resume", f"the case changed since checkpoint {d} was written",
                         "the same case as the interrupted run (only [output] and [solver] may change)")
     files = [np.load(d / f) for f in meta["rank_files"]]
-    for name, space, _, put in _nodal_items(sim, reading=True):
-        if f"{name}@keys" not in files[0].files:
-            if name == "velocity":
-                continue
-            raise CaseError(case_file, "--resume", f"checkpoint {d} holds no {name!r}",
+    unset = set(meta.get("unset", ()))
+    restored = []
+    for owner, obj in owners(sim):
+        live = obj.state()  # names and spaces of the quantities to read
+        if owner not in meta["state"]:
+            raise CaseError(case_file, "--resume", f"checkpoint {d} holds no state of {owner!r}",
                             "a checkpoint of the same case")
-        keys = np.concatenate([f[f"{name}@keys"] for f in files])
-        vals = np.concatenate([f[name] for f in files])
-        order = np.argsort(keys, kind="stable")
-        keys, vals = keys[order], vals[order]
-        mine = node_keys(space)
-        pos = np.searchsorted(keys, mine)
-        pos = np.clip(pos, 0, keys.size - 1)
-        if keys.size == 0 or not np.array_equal(keys[pos], mine):
-            raise CaseError(case_file, "--resume", f"checkpoint {d} does not match this mesh ({name})",
-                            "a checkpoint of the same case and mesh")
-        put(vals[pos])
-    if "velocity@keys" not in files[0].files:
-        sim.model._velocity = None
+        st = State(scalars=meta["state"][owner])
+        for name, (space, _) in live.nodal.items():
+            key = f"{owner}/{name}"
+            if key in unset:
+                st.nodal[name] = (space, None)
+                continue
+            if f"{key}@keys" not in files[0].files:
+                raise CaseError(case_file, "--resume", f"checkpoint {d} holds no {key!r}",
+                                "a checkpoint of the same case")
+            st.nodal[name] = (space, _local_values(files, key, space, d, case_file))
+        restored.append((obj, st))
     for f in files:
         f.close()
-    _restore_scalars(sim, meta["state"])
+    for obj, st in restored:
+        obj.restore(st)
     return meta
 
 
-def _restore_scalars(sim, st: dict):
-    m, c, s = sim.model, sim.control, sim.solver
-    m.time = st["time"]
-    m.t_new = st["t_new"]
-    m.dt.value = st["dt_constant"]
-    for tt in m.tool_terms:
-        ts = st["tools"][tt.tool.name]
-        tt.s.value, tt.s_prev.value = ts["s"], ts["s_prev"]
-        tt.s_accepted, tt.velocity, tt.target_force = ts["s_accepted"], ts["velocity"], ts["target_force"]
-    if m.pressure is not None and st["pressure"] is not None:
-        m.pressure.value = st["pressure"]
-    if m.bending is not None and st["bending_dt"] is not None:
-        m.bending.dt = st["bending_dt"]
-    c.dt, c.cutbacks, c.total_cutbacks = st["control"]["dt"], st["control"]["cutbacks"], st["control"]["total_cutbacks"]
-    c.steady = st["control"].get("steady", 0)  # (checkpoints written before the counter existed)
-    s.total_iterations = st["solver"]["total_iterations"]
-    s.relaxed_increments = st["solver"].get("relaxed_increments", 0)  # (older checkpoints lack it)
-    s.timings.update(st["solver"]["timings"])
-    sim.increments = st["increments"]
-    sim.history = list(st["history"])
-    if st.get("ply_active_layers") is not None:
-        m.set_active_layers(st["ply_active_layers"])
-    sim._active = set(st["active_layers"])
-    for ex, d in zip(getattr(m, "extras", ()), st.get("extras", ())):
-        if d is not None and hasattr(ex, "restore_state"):
-            ex.restore_state(d)
-    for f in (m.ply.u, m.ply.u_prev):
-        f.x.scatter_forward()  # (values of ghosts came from their owners already; harmless)
+def _local_values(files, key, space, d, case_file):
+    """The values of nodal quantity ``key`` at this rank's local nodes (owned and ghosts)."""
+    from drape_fenicsx.errors import CaseError
+
+    keys = np.concatenate([f[f"{key}@keys"] for f in files])
+    vals = np.concatenate([f[key] for f in files])
+    order = np.argsort(keys, kind="stable")
+    keys, vals = keys[order], vals[order]
+    mine = node_keys(space)
+    pos = np.clip(np.searchsorted(keys, mine), 0, max(keys.size - 1, 0))
+    if keys.size == 0 or not np.array_equal(keys[pos], mine):
+        raise CaseError(case_file, "--resume", f"checkpoint {d} does not match this mesh ({key})",
+                        "a checkpoint of the same case and mesh")
+    return vals[pos]

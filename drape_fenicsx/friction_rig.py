@@ -157,6 +157,7 @@ class PullThroughRig:
                                   friction_regularisation=self.eps, bending=False, jit_options=jit_options)
         self.solver = FormingSolver(self.model)
         self.comm = comm
+        self.on_accept = []  # callables f(rig) after every accepted increment (e.g. rates.SlipRateMonitor)
 
     def _shape_predictor(self, speed_ratio: float, dt: float):
         """Start Newton from sliding: the model's predictor, in-plane and at the new speed.
@@ -178,9 +179,8 @@ class PullThroughRig:
         u[:, 2] = u0[:, 2]
 
     def _why(self) -> str:
-        err = getattr(self.solver, "last_error", None)
-        dom = getattr(self.solver, "last_domain_error", None)
-        return "".join(f"; {e}" for e in (dom, err) if e)
+        dom = self.solver.last_domain_error
+        return f"; {dom}" if dom else ""
 
     def _set_temperature(self, T):
         temp = self.ply.temperature
@@ -219,10 +219,12 @@ class PullThroughRig:
             if k == self.steps:
                 reaction = solver.reaction(0)
                 damping = m.damping_force()
-                forces = [m.tool_force(tt) for tt in m.tool_terms]
+                forces = [tt.force() for tt in m.tool_terms]
             if on_step is not None:
                 on_step(self)
             m.accept()
+            for observer in self.on_accept:
+                observer(self)
         F_pull = float(reaction[0] - damping[0])
         tau = F_pull / (2.0 * self.area)
         tau_law = float(self.reference_law.analytic_stress(pressure_MPa, speed_mm_s, temperature_C))

@@ -53,10 +53,15 @@ from petsc4py import PETSc
 from scipy.spatial import cKDTree
 
 from drape_fenicsx.forms import contact
+from drape_fenicsx.terms.base import State, Term
 
 
-class PlyContact:
-    """Contact between all plies of a ``Laminate``.
+class PlyContact(Term):
+    """Contact between all plies of a ``Laminate``, a term of the ``FormingModel``.
+
+    It is assembled outside UFL (``add_residual``, ``jacobian_values``), so its ``residual`` is
+    None; the hooks re-pair slaves and masters at the start of every increment, project them
+    before every residual evaluation and record pressure, gap and slip when a step is accepted.
 
     Args:
         laminate: the stack.
@@ -65,6 +70,8 @@ class PlyContact:
         k_n: penalty (N/mm^3); eps: friction regularisation (mm, or a UFL v_eps * dt); dt: the model's dt Constant.
         reach: a slave looks for a master within reach * (t_s + t_m) + h of its position.
     """
+
+    name = "ply_contact"
 
     def __init__(self, laminate, law, k_n: float, eps: float, dt, h: float, reach: float = 3.0,
                  friction_model: str = "regularised", jit_options=None, edge_tolerance: float = 0.25,
@@ -92,7 +99,30 @@ class PlyContact:
         self.pairs = None
         self.stats = {}
         self.slip_accumulated = np.zeros(self.n_owned)
-        self._prev_x = None
+        self.pattern_version = 0
+
+    # ------------------------------------------------------------------ term hooks
+    def start_increment(self, t_new, dt):
+        self.new_increment()  # re-pair slaves and masters where the plies are now
+
+    def update(self):
+        if self.pairs is not None:
+            self.update_fields()
+
+    def accept(self):
+        self.update_fields()
+        self.record()
+
+    def state(self) -> State:
+        slip = np.zeros(self.n_local)
+        slip[: self.n_owned] = self.slip_accumulated
+        st = State(nodal={"slip_accumulated": (self.V, slip.reshape(-1, 1))})
+        return st.add("t_hist", self.t_hist) if self.t_hist is not None else st
+
+    def restore(self, state: State):
+        self.slip_accumulated = np.asarray(state.nodal["slip_accumulated"][1]).ravel()[: self.n_owned].copy()
+        if self.t_hist is not None:
+            state.put("t_hist", self.t_hist)
 
     # ------------------------------------------------------------------ static data
     def _gather_static(self):
@@ -264,7 +294,7 @@ class PlyContact:
         shape = (nodes.shape[0], 4, 4, 3, 3)  # (pair, row node a, col node b, row comp, col comp)
         rows = 3 * nodes[:, :, None, None, None] + comp[None, None, None, :, None]
         cols = 3 * nodes[:, None, :, None, None] + comp[None, None, None, None, :]
-        self.pattern_version = getattr(self, "pattern_version", 0) + 1
+        self.pattern_version += 1
         self.coo_rows = np.broadcast_to(rows, shape).reshape(-1).astype(PETSc.IntType)
         self.coo_cols = np.broadcast_to(cols, shape).reshape(-1).astype(PETSc.IntType)
 
@@ -291,12 +321,9 @@ class PlyContact:
         self.tm.x.array[sl] = tm
         self.tm.x.scatter_forward()
         self.active.x.array[:] = 0.0
-        on = np.ones(sl.size)
-        if lam.activity is not None:  # both sides must take part (sequential forming)
-            act_layers = np.array(sorted(lam.active_layers))
-            on = (np.isin(lam.node_layer[sl], act_layers) &
-                  np.isin(self.tri_layer[self.pairs[ok]], act_layers)).astype(float)
-        self.active.x.array[sl] = on
+        act_layers = np.array(sorted(lam.active_layers))  # both sides must take part (sequential forming)
+        on = (np.isin(lam.node_layer[sl], act_layers) & np.isin(self.tri_layer[self.pairs[ok]], act_layers))
+        self.active.x.array[sl] = on.astype(float)
         self.active.x.scatter_forward()
 
     # ------------------------------------------------------------------ assembly

@@ -18,7 +18,7 @@ it is reported as ``rate_floor_mm_s``.
 
 Usage::
 
-    monitor = SlipRateMonitor(sim.model).attach()   # samples after every model.accept()
+    monitor = SlipRateMonitor(sim.model).attach(sim)   # samples after every accepted increment
     sim.run()
     print(monitor.format_report())
 """
@@ -48,22 +48,23 @@ class SlipRateMonitor:
         self.samples = {tt.tool.name: [] for tt in self.terms}
         self.steps = {tt.tool.name: [] for tt in self.terms}  # (time, mean, max) per increment
         self.floor = 0.0
-        self._orig_accept = None
+        self._driver = None
 
     # ------------------------------------------------------------------ sampling
     def _nodal(self, expr) -> np.ndarray:
         self._f.interpolate(expr)
         return self._f.x.array[: self._n_owned].copy()
 
-    def sample(self):
-        """Sample the rates of the last accepted increment (call after ``model.accept()``)."""
+    def sample(self, driver=None):
+        """Sample the rates of the last accepted increment (call after ``model.accept()``; as an
+        ``on_accept`` observer it gets the driver, unused)."""
         m = self.model
         comm = m.comm
         self.floor = max(self.floor, m.friction_eps_mm() / float(m.dt.value))
         for tt in self.terms:
             name = tt.tool.name
             e_rate, e_gap = self._exprs[name]
-            law = getattr(tt, "law", None)
+            law = tt.law
             reach = float(getattr(law, "contact_range_mm", 0.0) or 0.0)
             gap = self._nodal(e_gap)
             mask = gap <= 0.0 if reach == 0.0 else gap < reach
@@ -74,22 +75,18 @@ class SlipRateMonitor:
             vmax = comm.allreduce(float(rate.max(initial=-np.inf)), op=MPI.MAX)
             self.steps[name].append((m.time, mean, vmax if n else float("nan")))
 
-    def attach(self):
-        """Sample automatically after every ``model.accept()``; returns self."""
-        if self._orig_accept is None:
-            self._orig_accept = self.model.accept
-
-            def accept_and_sample():
-                self._orig_accept()
-                self.sample()
-
-            self.model.accept = accept_and_sample
+    def attach(self, driver):
+        """Sample after every accepted increment of ``driver`` (a ``Simulation`` or a rig with an
+        ``on_accept`` observer list); returns self."""
+        if self._driver is None:
+            driver.on_accept.append(self.sample)
+            self._driver = driver
         return self
 
     def detach(self):
-        if self._orig_accept is not None:
-            self.model.accept = self._orig_accept
-            self._orig_accept = None
+        if self._driver is not None:
+            self._driver.on_accept.remove(self.sample)
+            self._driver = None
 
     # ------------------------------------------------------------------ report
     def report(self) -> dict:
@@ -101,7 +98,7 @@ class SlipRateMonitor:
             local = np.concatenate(self.samples[name]) if self.samples[name] else np.zeros(0)
             gathered = comm.allgather(local)
             rates = np.concatenate(gathered) if gathered else np.zeros(0)
-            law = getattr(tt, "law", None)
+            law = tt.law
             fitted = getattr(law, "fitted_rate_range", None)
             row = {"law": getattr(law, "name", type(law).__name__), "samples": int(rates.size),
                    "fitted_range_mm_s": tuple(fitted) if fitted is not None else None,

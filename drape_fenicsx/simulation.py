@@ -66,6 +66,8 @@ class Simulation:
     """Drive ``model`` with ``solver`` from t = 0 to ``control.t_end``.
 
     stroke_tool: name of the tool whose travel is the "stroke" (the punch).
+    on_accept: callables ``f(simulation)`` run after every accepted increment (monitors, e.g.
+    ``rates.SlipRateMonitor``); append to the list.
     """
 
     def __init__(self, model, solver, control: IncrementControl, output_dir=None, stroke_tool=None,
@@ -82,6 +84,7 @@ class Simulation:
         # sequential forming: [(time, layer indices)], each stage adds its plies at its time
         self.activations = sorted(activations, key=lambda a: a[0])
         self.per_ply = per_ply
+        self.on_accept = []
         self._active = set()
         self.draw_in = DrawIn(model.ply)
         self.increments = 0
@@ -110,10 +113,7 @@ class Simulation:
                                         [model.shear_angle_deg], write_vtx=vtx, resume=self.resume)
 
     def _tool(self, name):
-        for tt in self.model.tool_terms:
-            if tt.tool.name == name:
-                return tt
-        raise KeyError(name)
+        return self.model.term(f"tool.{name}")
 
     def stroke(self) -> float:
         if self.stroke_tool is None:
@@ -124,13 +124,13 @@ class Simulation:
         m = self.model
         row = {"time_s": m.time, "dt_s": dt, "newton_iterations": its, "stroke_mm": self.stroke()}
         for tt in m.tool_terms:
-            row[f"{tt.tool.name}_force_N"] = m.press_force(tt)
-            if tt.tool.control == "force":
+            row[f"{tt.tool.name}_force_N"] = tt.press_force()
+            if tt.force_controlled:
                 row[f"{tt.tool.name}_travel_mm"] = float(tt.s.value)
         row["max_shear_angle_deg"] = m.max_shear_angle_deg()
-        if m.damping_force_forms:
+        if m.damping_term is not None:
             row["damping_force_N"] = float(np.linalg.norm(m.damping_force()))
-        if m.inertia_force_forms:
+        if m.inertia_term is not None:
             row["inertia_force_N"] = float(np.linalg.norm(m.inertia_force()))
         self.history.append(row)
         if self.writer is not None:
@@ -164,7 +164,19 @@ class Simulation:
         if summary is not None:
             summary["plies"] = rows
 
-    def restore(self):
+    def state(self):
+        """Counters, history rows and active stages of the run (for checkpoints)."""
+        from drape_fenicsx.terms import State
+
+        return State(scalars={"increments": self.increments, "history": self.history,
+                              "active_layers": sorted(int(k) for k in self._active)})
+
+    def restore(self, state):
+        self.increments = state.scalars["increments"]
+        self.history = list(state.scalars["history"])
+        self._active = set(state.scalars["active_layers"])
+
+    def resume_from_checkpoint(self):
         """Continue from the newest complete checkpoint (collective)."""
         from drape_fenicsx import checkpoint
 
@@ -186,7 +198,7 @@ class Simulation:
         m, c = self.model, self.control
         try:
             if self.resume:
-                self.restore()
+                self.resume_from_checkpoint()
             else:
                 self.check_initial_state()
         except Exception as err:
@@ -221,6 +233,8 @@ class Simulation:
                         raise ConvergenceError(msg) from None
                     continue
                 m.accept()
+                for observer in self.on_accept:
+                    observer(self)
                 t = m.time
                 self._activate(t)
                 c.converged(its)
@@ -293,7 +307,7 @@ class Simulation:
     def summary(self, wall: float) -> dict:
         m = self.model
         di = self.draw_in.update()
-        forces = {tt.tool.name: m.press_force(tt) for tt in m.tool_terms}
+        forces = {tt.tool.name: tt.press_force() for tt in m.tool_terms}
         peak = {}
         for tt in m.tool_terms:
             key = f"{tt.tool.name}_force_N"

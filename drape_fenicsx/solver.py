@@ -13,6 +13,13 @@ and the vectors). Two things a plain UFL Jacobian cannot hold are added here:
 
 PETSc options (prefix ``drape_``) can be overridden from the case file
 (``[solver.petsc_options]``).
+
+Failures: ``solve()`` returns ``ok = False`` only when Newton does not converge (SNES
+divergence, a non-finite iterate, a singular linearisation, a term's domain error); the
+stepping then cuts the increment back. An exception raised inside a callback (residual,
+Jacobian, the model's ``update_nonlinear_state``) is a bug or a bad set-up, not a convergence
+problem: it is raised from ``solve()`` as what it is, on every rank (the residual callback
+checks collectively whether any rank failed before it assembles).
 """
 
 from __future__ import annotations
@@ -73,7 +80,11 @@ class WoodburyLU:
         if not self.C:
             return
         w = np.array([vt.dot(y) for vt in self.Vt])
-        z = np.linalg.solve(self.S, w)
+        try:
+            z = np.linalg.solve(self.S, w)
+        except np.linalg.LinAlgError:  # singular linearisation: the Newton step fails, not the run
+            y.set(np.nan)
+            return
         for zj, yj in zip(z, self.Y):
             y.axpy(-zj, yj)
 
@@ -161,18 +172,41 @@ class FormingSolver:
         x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
         fem_petsc.assign(x, self.model.ply.u)
 
+    def _update_collectively(self, x, check_finite: bool):
+        """Set the state and update the model; returns (domain error anywhere, non-finite state).
+
+        An exception in the update is raised on every rank after one reduction (a rank that
+        raised alone would leave the others waiting in the next collective)."""
+        comm = self.model.comm
+        self._set_state(x)
+        finite = True
+        if check_finite:  # a diverged iterate: no update on any rank, the residual is inf
+            finite = comm.allreduce(bool(np.all(np.isfinite(self.model.ply.u.x.array))), op=_land())
+            if not finite:
+                return False, True
+        failure = None
+        try:
+            self.model.update_nonlinear_state()
+        except Exception as err:  # noqa: BLE001  (re-raised below, on every rank)
+            failure = err
+        flags = comm.allreduce((1 if self.model.domain_error else 0) | (2 if failure is not None else 0), op=_bor())
+        if flags & 2:
+            if failure is not None:
+                raise failure
+            raise RuntimeError("the model update failed on another rank (see its error)")
+        return bool(flags & 1), False
+
     def _residual(self, snes, x, b):
         import time
         t0 = time.perf_counter()
-        self._set_state(x)
-        self.model.update_nonlinear_state()
-        domain_error = self.model.comm.allreduce(bool(self.model.domain_error), op=_lor())
+        domain_error, nonfinite = self._update_collectively(x, check_finite=True)
         with b.localForm() as loc:
             loc.set(0.0)
-        if domain_error:
+        if domain_error or nonfinite:
             # outside the domain (e.g. a holder with nothing to press on): an infinite
             # residual makes the line search shorten the step, or Newton stop for a cut-back
-            self.last_domain_error = self.model.domain_error or "a domain error on another rank"
+            self.last_domain_error = (self.model.domain_error or "a domain error on another rank") if domain_error \
+                else "a non-finite Newton iterate"
             with b.localForm() as loc:
                 loc.set(np.inf)
             return
@@ -192,8 +226,7 @@ class FormingSolver:
     def _jacobian(self, snes, x, J, P):
         import time
         t0 = time.perf_counter()
-        self._set_state(x)
-        self.model.update_nonlinear_state()
+        self._update_collectively(x, check_finite=False)
         self._assemble_A(x)
         pc = self.model.ply_contact
         if pc is None and self.model.bending is not None:  # J and C share their pattern
@@ -297,10 +330,9 @@ class FormingSolver:
         self._relaxed = False
         try:
             self.snes.solve(None, x)
-            reason = self.snes.getConvergedReason()
-        except PETSc.Error as err:  # an exception inside a callback: treat as divergence
-            self.last_error = err
-            reason = -100
+        except PETSc.Error as err:  # a Python exception in a callback arrives as its cause
+            raise (err.__cause__ if err.__cause__ is not None else err)
+        reason = self.snes.getConvergedReason()
         its = self.snes.getIterationNumber()
         self.total_iterations += its
         x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
@@ -311,6 +343,18 @@ class FormingSolver:
             self.model.update_nonlinear_state()
             self.relaxed_increments += int(self._relaxed)
         return bool(self.model.comm.allreduce(ok, op=_land())), its, reason
+
+    def state(self):
+        """Newton totals (for checkpoints)."""
+        from drape_fenicsx.terms import State
+
+        return State(scalars={"total_iterations": self.total_iterations, "timings": dict(self.timings),
+                              "relaxed_increments": self.relaxed_increments})
+
+    def restore(self, state):
+        self.total_iterations = state.scalars["total_iterations"]
+        self.relaxed_increments = state.scalars["relaxed_increments"]
+        self.timings.update(state.scalars["timings"])
 
     def reaction(self, cond_index: int = None) -> np.ndarray:
         """Internal force summed over the Dirichlet nodes of a condition (N, 3 components)."""
@@ -348,3 +392,9 @@ def _land():
     from mpi4py import MPI
 
     return MPI.LAND
+
+
+def _bor():
+    from mpi4py import MPI
+
+    return MPI.BOR

@@ -67,5 +67,17 @@ class IncrementControl:
                 "Try a smaller [solver] min_increment, more damping, a softer contact penalty, "
                 "or check the tool set-up.")
 
+    def state(self):
+        """Step size and cut-back counters (for checkpoints)."""
+        from drape_fenicsx.terms import State
+
+        return State(scalars={"dt": self.dt, "cutbacks": self.cutbacks, "total_cutbacks": self.total_cutbacks,
+                              "steady": self.steady})
+
+    def restore(self, state):
+        sc = state.scalars
+        self.dt, self.cutbacks, self.total_cutbacks, self.steady = sc["dt"], sc["cutbacks"], sc["total_cutbacks"], \
+            sc["steady"]
+
     def done(self, t: float) -> bool:
         return t >= self.t_end * (1 - 1e-12)

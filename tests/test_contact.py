@@ -34,7 +34,7 @@ def test_ply_pressed_flat_contact_force_equals_load():
     solver = FormingSolver(model)
     solve_steps(model, solver, [0.5, 1.0])
     tt = model.tool_terms[0]
-    force = model.tool_force(tt)
+    force = tt.force()
     assert force[2] == pytest.approx(p * area, rel=1e-8)
     assert abs(force[0]) < 1e-8 and abs(force[1]) < 1e-8
     penetration = p / tt.k_n
@@ -55,7 +55,7 @@ def test_sliding_block_takes_mu_N(mu):
     solve_steps(model, solver, [0.1, 0.25, 0.5, 0.75, 1.0])  # up to 6 mm of slip
     pull_force = solver.reaction(0)[0]
     assert pull_force == pytest.approx(mu * N, rel=0.02)
-    friction = model.tool_force(model.tool_terms[0])
+    friction = model.tool_terms[0].force()
     assert -friction[0] == pytest.approx(mu * N, rel=0.02)
 
 
@@ -68,7 +68,7 @@ def _pulled_block_friction(dt, **reg):
     model = FormingModel(ply, [_die(0.3)], pressure=lambda t: p, dirichlet=[pull], damping=1e-8, **reg)
     solver = FormingSolver(model)
     solve_steps(model, solver, [0.1, 0.25, 0.5, 0.5 + dt])  # slides first, then one step of dt
-    return -model.tool_force(model.tool_terms[0])[0], 0.3 * p * area
+    return -model.tool_terms[0].force()[0], 0.3 * p * area
 
 
 def test_rate_form_friction_regularisation_is_independent_of_the_step():
@@ -91,6 +91,6 @@ def test_blank_holder_force_control_tracks_the_target():
         solve_steps(model, solver, [t])
         target = 50.0 + 200.0 * t
         holder_terms = model.tool_terms[1]
-        assert model.press_force(holder_terms) == pytest.approx(target, rel=1e-2)
+        assert holder_terms.press_force() == pytest.approx(target, rel=1e-2)
         # equilibrium: the die carries the holder force
-        assert -model.press_force(model.tool_terms[0]) == pytest.approx(target, rel=1e-2)
+        assert -model.tool_terms[0].press_force() == pytest.approx(target, rel=1e-2)

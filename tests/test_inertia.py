@@ -44,5 +44,5 @@ def test_no_inertia_term_without_mass_scaling():
     msh, _ = structured_rectangle(MPI.COMM_WORLD, 10.0, 10.0, 2, 2)
     mat = WovenFabric((FibreTension(100.0), FibreTension(100.0)), ShearLaw((0.05,)))
     model = FormingModel(Ply(msh, mat, 0.5, areal_weight_g_m2=743.0), [], bending=False)
-    assert model.v_prev is None and not model.inertia_force_forms
+    assert model.inertia_term is None and not any(t.name == "inertia" for t in model.terms)
     assert np.all(model.inertia_force() == 0.0)

@@ -246,7 +246,7 @@ def test_slip_rate_report_against_fitted_range():
 
     law = il.CrossCoulombAdhesion.preset("250 mPas")
     rig = PullThroughRig(law, interface="ply-ply", cells=(4, 1), steps=2)
-    mon = SlipRateMonitor(rig.model).attach()
+    mon = SlipRateMonitor(rig.model).attach(rig)
     rig.run(0.003, 5.0, 20.0)  # inside 1.67-11.7 mm/s
     rig.run(0.003, 30.0, 20.0)  # above
     rep = mon.report()["lower"]

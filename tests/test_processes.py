@@ -325,8 +325,8 @@ def test_corner_blank_holders_press_each_corner_with_its_normal_force():
     # only by four force-controlled pads converge poorly: see the processes report)
     solve_steps(model, solver, [0.5])
     for tt in model.tool_terms[1:]:
-        assert model.press_force(tt) == pytest.approx(25.0, rel=1e-6)
-    assert -model.press_force(model.tool_terms[0]) == pytest.approx(100.0, rel=1e-4)
+        assert tt.press_force() == pytest.approx(25.0, rel=1e-6)
+    assert -model.tool_terms[0].press_force() == pytest.approx(100.0, rel=1e-4)
 
 
 def test_segmented_stamps_demo_case_parses_with_the_seed004_sequence():

@@ -364,7 +364,7 @@ def _form(punch_shape, comm, steps=8):
         assert ok, f"Newton failed at t={t} (reason {reason})"
         model.accept()
         t_prev = t
-        forces.append(model.press_force(model.tool_terms[0]))
+        forces.append(model.tool_terms[0].press_force())
         strokes.append(10.0 * t)
     return model, np.array(forces), np.array(strokes)
 

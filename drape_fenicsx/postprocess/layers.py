@@ -1,8 +1,8 @@
 """The plies of a model seen as layers: one bookkeeping object shared by the post-processors.
 
-A ``FormingModel`` carries either a single ``Ply`` or a ``Laminate`` (a stack of plies, each
-a disjoint component of one DOLFINx mesh, cell tag = layer + 1). Every post-processing
-function works per layer, so this module gives both the same view:
+A ``FormingModel`` carries a ``Laminate`` (one ply, or a stack of plies, each a disjoint
+component of one DOLFINx mesh, cell tag = layer + 1). Every post-processing function works per
+layer, so this module keeps the per-layer view:
 
 * ``cell_layer`` / ``node_layer``: layer index of every local cell / P1 node (owned first,
   then ghosts); all zeros for a single ply;
@@ -58,7 +58,7 @@ def safe_name(name: str) -> str:
 
 
 class PlyLayers:
-    """Per-layer bookkeeping of a ``Ply`` or ``Laminate`` (see the module docstring)."""
+    """Per-layer bookkeeping of the blank (see the module docstring)."""
 
     def __init__(self, ply):
         self.ply = ply
@@ -74,32 +74,16 @@ class PlyLayers:
         self.global_nodes = imap.local_to_global(np.arange(self.n_nodes_local, dtype=np.int32))
         self.cell_nodes = V.dofmap.list[: self.n_cells_local].astype(np.int64)
 
-        self.is_laminate = hasattr(ply, "layers")
-        if self.is_laminate:
-            self.names = [l.name for l in ply.layers]
-            self.thickness0 = np.array([l.thickness for l in ply.layers], dtype=float)
-            self.angles_deg = [tuple(l.fibre_angles_deg) for l in ply.layers]
-            self.dirs = np.asarray(ply.fibre_dirs_layers, dtype=float)  # (L, 2, 2)
-            self.cell_layer = np.asarray(ply.cell_layer[: self.n_cells_local], dtype=np.int32)
-            self.node_layer = np.asarray(ply.node_layer[: self.n_nodes_local], dtype=np.int32)
-            self.materials = [l.material for l in ply.layers]
-            self.kin = ply.kin
-        else:
-            self.names = [getattr(ply, "name", "ply")]
-            self.thickness0 = np.array([float(ply.thickness)])
-            self.angles_deg = [tuple(ply.fibre_angles_deg)]
-            a = [np.asarray(d, dtype=float) for d in ply.fibre_dirs_np]
-            if len(a) == 1:  # UD: fibre and its in-plane perpendicular
-                a.append(np.array([-a[0][1], a[0][0]]))
-            self.dirs = np.array([a])
-            self.cell_layer = np.zeros(self.n_cells_local, dtype=np.int32)
-            self.node_layer = np.zeros(self.n_nodes_local, dtype=np.int32)
-            self.materials = [ply.material]
-            if len(ply.kin.a) == 2:
-                self.kin = ply.kin
-            else:
-                dirs = [fem.Constant(mesh, d) for d in a]
-                self.kin = PlyKinematics(ply.u, dirs, ply.z0)
+        self.names = [l.name for l in ply.layers]
+        self.thickness0 = np.array([l.thickness for l in ply.layers], dtype=float)
+        self.angles_deg = [tuple(l.fibre_angles_deg) for l in ply.layers]
+        self.dirs = np.asarray(ply.fibre_dirs_layers, dtype=float)  # (L, 2, 2)
+        self.cell_layer = np.asarray(ply.cell_layer[: self.n_cells_local], dtype=np.int32)
+        self.node_layer = np.asarray(ply.node_layer[: self.n_nodes_local], dtype=np.int32)
+        self.materials = [l.material for l in ply.layers]
+        self.kin = ply.kin
+        if len(ply.kin.a) < 2:  # a UD ply on its own mesh: add its transverse direction
+            self.kin = PlyKinematics(ply.u, [fem.Constant(mesh, d) for d in self.dirs[0]], ply.z0)
         self.n_layers = len(self.names)
         # fibre families per layer (UD: 1; its second direction is the transverse material line)
         self.families = np.array([min(len(a), 2) for a in self.angles_deg], dtype=np.int32)

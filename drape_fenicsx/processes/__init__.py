@@ -7,8 +7,9 @@ The pieces plug into ``FormingModel`` through three small hooks:
 * ``Tool.layers``: a tool that acts on some layers of a stack only (foam guiding a diaphragm);
 * ``DirichletCondition.nodal_value``: per-node prescribed displacements (a frame rotating
   about its hinge);
-* ``FormingModel(extras=[...])``: objects with ``build(model) -> residual term`` and
-  ``set_time(t)`` (vacuum on one layer, nodal springs and forces at the blank corners).
+* ``FormingModel(extras=[...])``: terms (``drape_fenicsx.terms.Term``) built on the model by
+  ``build(model)``, which sets their ``residual``; their hooks follow the increments (vacuum on
+  one layer, nodal springs and forces at the blank corners).
 """
 
 from drape_fenicsx.processes.diaphragm import (SEED001_FIG7_VACUUM, FrameRotation, LayerPressure,

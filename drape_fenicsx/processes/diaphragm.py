@@ -38,6 +38,7 @@ from dolfinx import fem
 from drape_fenicsx.laminate import Layer
 from drape_fenicsx.model import DirichletCondition
 from drape_fenicsx.tables import Table1D
+from drape_fenicsx.terms.base import State, Term
 
 # seed 001 Fig. 7: time (s) -> vacuum pressure (MPa)
 SEED001_FIG7_VACUUM = Table1D((0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, 0.08, 0.09, 0.1),
@@ -111,8 +112,7 @@ class FrameRotation:
 def outline_nodes(ply, layer: int, tol: float = 1e-6) -> np.ndarray:
     """Local nodes (owned and ghost) of a rectangular layer's outline (its bounding box edges)."""
     X = ply.reference_points()
-    node_layer = getattr(ply, "node_layer", np.zeros(X.shape[0], dtype=np.int32))
-    on = node_layer == layer
+    on = ply.node_layer == layer
     comm = ply.mesh.comm
     from mpi4py import MPI
 
@@ -132,7 +132,7 @@ def frame_condition(ply, membrane_layer: int, rotation: FrameRotation, name: str
                               nodal_value=rotation, name=name)
 
 
-class LayerPressure:
+class LayerPressure(Term):
     """Follower pressure p(t) (MPa) on the cells of some layers (``FormingModel(extras=[...])``).
 
     Residual p (g1 x g2) . v over the layer's reference area (force -p n dA): p > 0 pushes
@@ -152,19 +152,25 @@ class LayerPressure:
         mesh = ply.mesh
         self.p = fem.Constant(mesh, 0.0)
         md = {"quadrature_degree": 1}
-        if self.layers is None or ply.cell_tags is None:
+        if self.layers is None:
             dxs = ufl.dx(domain=mesh, metadata=md)
         else:
             dxs = ufl.dx(domain=mesh, subdomain_data=ply.cell_tags, metadata=md)
             dxs = sum((dxs(k + 1) for k in self.layers[1:]), dxs(self.layers[0] + 1))
         self.dxs = dxs
-        term = follower_pressure_residual(ply.kin, self.p, model.v) * dxs
+        self.residual = follower_pressure_residual(ply.kin, self.p, model.v) * dxs
         n = ufl.cross(ply.kin.g1, ply.kin.g2)
         self.force_forms = [fem.form(-self.p * n[i] * dxs) for i in range(3)]
-        return term
+        return self.residual
 
-    def set_time(self, t):
-        self.p.value = float(self.pressure_fn(t))
+    def start_increment(self, t_new, dt):
+        self.p.value = float(self.pressure_fn(t_new))
+
+    def state(self) -> State:
+        return State(scalars={"pressure_MPa": float(self.p.value)})
+
+    def restore(self, state: State):
+        self.p.value = state.scalars["pressure_MPa"]
 
     def total_force(self, model) -> np.ndarray:
         """Resultant of the pressure on the layers (N), -p int n dA."""
@@ -185,18 +191,14 @@ def start_tilted(model, rotation: FrameRotation, t0: float = 0.0, membrane_layer
     needs no load) and prime the predictor with the rigid rotation rate (call before the
     first increment)."""
     X = model.ply.reference_points()
-    node_layer = getattr(model.ply, "node_layer", np.zeros(X.shape[0], dtype=np.int32))
+    node_layer = model.ply.node_layer
     mem = node_layer == (node_layer.max() if membrane_layer is None else membrane_layer)
     x = rotation.positions(t0, X, spanned=False)
     x[mem] = rotation.positions(t0, X[mem])
     dt = 1e-6
     x1 = rotation.positions(t0 + dt, X, spanned=False)
     x1[mem] = rotation.positions(t0 + dt, X[mem])
-    u = (x - X).ravel()
-    model.ply.u.x.array[:] = u
-    model.ply.u_prev.x.array[:] = u
-    model._u_accepted = None
-    model._velocity = ((x1 - x) / dt).ravel()
+    model.start_from((x - X).ravel(), velocity=(x1 - x) / dt)
 
 
 def conformity(model, tool_index: int, layers, tolerance_mm: float, region=None) -> dict:
@@ -208,7 +210,7 @@ def conformity(model, tool_index: int, layers, tolerance_mm: float, region=None)
     gaps = model.nodal_gaps()[tool_index]
     n = gaps.size
     X = model.ply.reference_points()[:n]
-    node_layer = getattr(model.ply, "node_layer", np.zeros(n, dtype=np.int32))[:n]
+    node_layer = model.ply.node_layer[:n]
     sel = np.isin(node_layer, list(layers))
     if region is not None:
         sel &= np.asarray(region(X[:, :2]), dtype=bool)

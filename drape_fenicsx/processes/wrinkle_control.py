@@ -33,7 +33,9 @@ from dolfinx import fem
 from dolfinx.fem import petsc as fem_petsc
 from petsc4py import PETSc
 
+from drape_fenicsx.forms.quadrature import dx_vertex
 from drape_fenicsx.tables import Table1D
+from drape_fenicsx.terms.base import Term
 from drape_fenicsx.tools import RoundedBox, Tool
 
 
@@ -62,7 +64,7 @@ def corner_nodes(ply, corners_xy, radius_mm: float = 0.0, layers=None) -> list[n
     within that distance. ``layers``: layer indices of a stack (default all).
     """
     X = ply.reference_points()
-    node_layer = getattr(ply, "node_layer", np.zeros(X.shape[0], dtype=np.int32))
+    node_layer = ply.node_layer
     layers = sorted(set(node_layer.tolist())) if layers is None else list(layers)
     comm = ply.mesh.comm
     out = []
@@ -92,7 +94,7 @@ def _as_table(value) -> Table1D:
     return Table1D((0.0, 1e12), (float(value), float(value)))
 
 
-class NodalForces:
+class NodalForces(Term):
     """Dead nodal loads: F(t) * direction on every node of each group (N per node group).
 
     groups: list of local node arrays; directions: one unit vector per group; force: a number
@@ -118,18 +120,20 @@ class NodalForces:
             n = comm.allreduce(int((g < n_owned).sum()))
             arr[g] += d / max(n, 1)
         self.F = fem.Constant(model.ply.mesh, 0.0)
-        self.total_form = [fem.form(self.F * self.weight * self.dirfield[i] * model.dxv) for i in range(3)]
-        return -self.F * self.weight * ufl.dot(self.dirfield, model.v) * model.dxv
+        dxv = dx_vertex(model.ply.mesh)
+        self.total_form = [fem.form(self.F * self.weight * self.dirfield[i] * dxv) for i in range(3)]
+        self.residual = -self.F * self.weight * ufl.dot(self.dirfield, model.v) * dxv
+        return self.residual
 
-    def set_time(self, t):
-        self.F.value = float(self.force(t))
+    def start_increment(self, t_new, dt):
+        self.F.value = float(self.force(t_new))
 
     def total_force(self, model) -> np.ndarray:
         """Sum of the applied nodal forces (N)."""
         return np.array([model._sum(f) for f in self.total_form])
 
 
-class NodalSprings:
+class NodalSprings(Term):
     """Linear springs from nodes to fixed anchors (module docstring).
 
     nodes: local node indices (owned and ghost); anchors: (n, 3) anchor points (mm), one per
@@ -173,12 +177,11 @@ class NodalSprings:
         self.length_expr, self.tension_expr = length, tension
         # residual: force on the node is -tension * r/length (towards the anchor)
         f_node = tension * r / length
-        self.force_forms = [fem.form(self.weight * f_node[i] * model.dxv) for i in range(3)]
+        dxv = dx_vertex(mesh)
+        self.force_forms = [fem.form(self.weight * f_node[i] * dxv) for i in range(3)]
         self._fields = fields
-        return self.weight * ufl.dot(f_node, model.v) * model.dxv
-
-    def set_time(self, t):
-        pass
+        self.residual = self.weight * ufl.dot(f_node, model.v) * dxv
+        return self.residual
 
     def spring_state(self, model):
         """(length mm, tension N) of every local spring node (evaluated at the current state)."""
