@@ -26,13 +26,15 @@
 # (`parameter_sweep` on sub-communicators).
 #
 # ```bash
-# mpirun -n 2 python demos/diaphragm_forming.py
+# mpirun -n 2 python demos/diaphragm_forming.py        # 8 mm elements
+# DRAPE_DEMO_QUICK=1 python demos/diaphragm_forming.py # 10 mm elements (tests)
 # ```
 #
 # Units: mm, N, s, MPa.
 
 # +
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -53,7 +55,7 @@ from drape_fenicsx.stepping import IncrementControl
 from drape_fenicsx.tools import Plane, Sphere, Tool, Torus
 
 comm = MPI.COMM_WORLD
-H = float(sys.argv[1]) if len(sys.argv) > 1 else 8.0  # element size, mm
+H = float(sys.argv[1]) if len(sys.argv) > 1 else (10.0 if os.environ.get("DRAPE_DEMO_QUICK") == "1" else 8.0)  # mm
 out = Path("results") / "diaphragm_forming"
 T_PLY, T_MEM, P_MAX = 0.25, 1.0, 0.01
 TILT = 4.0  # deg, frame angle at the start

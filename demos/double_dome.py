@@ -6,12 +6,30 @@
 # between the double-dome punch and die while a force-controlled blank holder presses the
 # flange, with penalty contact and Coulomb friction tool-ply (0.3) and ply-ply (0.2).
 #
+# ## What is solved
+#
+# Every ply is a membrane with decoupled bending on its own flat reference mesh; the
+# displacement u (P1, 3 components) minimises, per increment t_n -> t_{n+1}, the incremental
+# potential
+#
+# $$ \Pi(u) = \int_{\Omega_0} W(E) + \frac{c}{2\Delta t}|u - u_n|^2 - m_A g\cdot u
+#     \,\mathrm{d}A + E_\text{bend}(\kappa(u)) $$
+#
+# with W the woven-fabric energy (fibre tension per family, in-plane shear tau(gamma)),
+# E = (F^T F - I)/2 the membrane strain of the 3x2 tangent map F, c a small numerical damping
+# and m_A g the weight. Each tool is a signed distance g(x - s(t) m) of the deformed position;
+# it presses with p = k_n <-(g - t/2)> along its normal and rubs with Coulomb friction
+# tau = mu p against the incremental slip (regularised). Plies touch each other through
+# node-to-surface penalty contact with friction. The blank holder's travel s is solved so
+# that its contact force is 60 N. Newton (PETSc SNES, MUMPS LU) solves R(u) = dPi/du - f = 0.
+#
 # The case is the file `demos/double_dome.toml` (run it with `drape run`); here we read it,
 # look at what it builds and run it, so every ingredient is visible. Run in parallel with
 #
 # ```bash
 # mpirun -n 2 python demos/double_dome.py            # 5 mm elements, the benchmark case
 # mpirun -n 2 python demos/double_dome.py 20         # coarse: `make demo`, about a minute
+# DRAPE_DEMO_QUICK=1 python demos/double_dome.py     # 25 mm, first 15 mm of the stroke (tests)
 # ```
 #
 # Meshes of 20, 15 and 10 mm form the full stroke (10 mm in 10-14 min); 5 mm is slow (README,
@@ -22,25 +40,27 @@
 # Units throughout: mm, N, s, MPa, degrees Celsius.
 
 # +
+import os
 import sys
-import tomllib
 from pathlib import Path
 
 import drape_fenicsx  # noqa: F401  (selects the DOLFINx build before dolfinx is imported)
 from mpi4py import MPI
 
-from drape_fenicsx.case import parse_case
+from drape_fenicsx.case import load_case
+from drape_fenicsx.case.build import build_simulation
 from drape_fenicsx.errors import ConvergenceError
-from drape_fenicsx.runner import build_simulation
 from drape_fenicsx.tooling import DoubleDomeGeometry
 
 comm = MPI.COMM_WORLD
-case_file = Path(__file__).resolve().parent / "double_dome.toml"
-data = tomllib.loads(case_file.read_text())
-if len(sys.argv) > 1:
-    data["mesh"]["element_size_mm"] = float(sys.argv[1])
 out = Path("results") / "double_dome_demo"
-data["output"]["directory"] = str(out)
+case = load_case(Path(__file__).resolve().parent / "double_dome.toml")
+changes = {"output.directory": str(out)}
+if os.environ.get("DRAPE_DEMO_QUICK") == "1":  # reduced size: coarse mesh, part of the stroke
+    changes.update({"mesh.element_size_mm": 25.0, "process.end_time_s": 1.5})
+if len(sys.argv) > 1:
+    changes["mesh.element_size_mm"] = float(sys.argv[1])
+case = case.updated(changes)  # typed overrides, validated like the file
 # -
 
 # ## The tools
@@ -53,7 +73,7 @@ data["output"]["directory"] = str(out)
 # gap, its normal and their derivatives enter the weak form exactly.
 
 geometry = DoubleDomeGeometry()
-stack_thickness = sum(p["thickness_mm"] for p in data["plies"])
+stack_thickness = sum(p.thickness_mm for p in case.plies)
 if comm.rank == 0:
     for key, value in geometry.summary(stack_thickness).items():
         print(f"  {key:20s} {value}")
@@ -67,8 +87,7 @@ if comm.rank == 0:
 # through node-to-surface penalty contact with Coulomb friction, re-paired every
 # increment by closest-point projection, so large inter-ply slip stays correct.
 
-case, materials = parse_case(data, str(case_file))
-simulation = build_simulation(case, materials, comm, case_file=str(case_file))
+simulation = build_simulation(case, comm)
 lam = simulation.model.ply
 if comm.rank == 0:
     print(f"{len(lam.layers)} plies, {lam.V.dofmap.index_map.size_global * 3} displacement DOFs")

@@ -9,12 +9,15 @@
 # Run it in parallel with
 #
 # ```bash
-# mpirun -n 2 python demos/hemisphere.py
+# mpirun -n 2 python demos/hemisphere.py             # 5 mm elements, full stroke
+# mpirun -n 2 python demos/hemisphere.py 10          # any element size (mm)
+# DRAPE_DEMO_QUICK=1 python demos/hemisphere.py      # 20 mm elements, 15 mm stroke (tests)
 # ```
 #
 # Units throughout: mm, N, s, MPa.
 
 # +
+import os
 import sys
 from pathlib import Path
 
@@ -33,7 +36,8 @@ from drape_fenicsx.tools import PlateWithHole, Sphere, Tool, constant_speed_trav
 from drape_fenicsx.units import STANDARD_GRAVITY_MM_S2
 
 comm = MPI.COMM_WORLD
-element_size = float(sys.argv[1]) if len(sys.argv) > 1 else 5.0
+quick = os.environ.get("DRAPE_DEMO_QUICK") == "1"
+element_size = float(sys.argv[1]) if len(sys.argv) > 1 else (20.0 if quick else 5.0)
 out = Path("results") / "hemisphere_demo"
 # -
 
@@ -67,7 +71,7 @@ ply = Ply(mesh, fabric, thickness, fibre_angles_deg=(0.0, 90.0), areal_weight_g_
 # fixed; the blank holder's vertical position is an unknown solved so that its contact
 # force equals 200 N at every increment (force control, not a prescribed gap).
 
-stroke, speed = 40.5, 10.0
+stroke, speed = (15.0 if quick else 40.5), 10.0
 punch = Tool("punch", Sphere((0.0, 0.0, thickness / 2 + 50.0 + 0.5), 50.0), (0.0, 0.0, -1.0),
              "displacement", constant_speed_travel(speed, 0.0, stroke), friction=0.2)
 die = Tool("die", PlateWithHole((0.0, 0.0, -thickness / 2), (0.0, 0.0, 1.0), 55.0, 5.0), friction=0.2)

@@ -23,29 +23,33 @@
 # Units: mm, N, s, MPa, degrees Celsius.
 
 # +
-import copy
 import json
+import os
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import drape_fenicsx  # noqa: F401
 from mpi4py import MPI
 
-from drape_fenicsx.case import parse_case
+from drape_fenicsx.case import load_case
+from drape_fenicsx.case.build import build_simulation
 from drape_fenicsx.errors import ConvergenceError
-from drape_fenicsx.runner import build_simulation
 
 comm = MPI.COMM_WORLD
-here = Path(__file__).resolve().parent
-h = float(sys.argv[1]) if len(sys.argv) > 1 else 10.0
+quick = os.environ.get("DRAPE_DEMO_QUICK") == "1"  # reduced size (tests): 20 mm mesh, 15 mm stroke
+h = float(sys.argv[1]) if len(sys.argv) > 1 else (20.0 if quick else 10.0)
 out = Path("results") / "interface_states"
-base = tomllib.loads((here / "hemisphere.toml").read_text())
-base["mesh"]["element_size_mm"] = h
-base["plies"] = [dict(base["plies"][0], name="bottom", thickness_mm=0.6),
-                 dict(base["plies"][0], name="top", thickness_mm=0.6, fibre_angles_deg=[90.0, 180.0])]
-base["solver"]["friction_regularisation_mm"] = 0.05  # see demos/double_dome.toml: 0.01 mm made Newton crawl
+base = load_case(Path(__file__).resolve().parent / "hemisphere.toml")
+ply = base.plies[0]
+base = base.updated({"mesh.element_size_mm": h,
+                     "plies": [ply.model_copy(update={"name": "bottom", "thickness_mm": 0.6}),
+                               ply.model_copy(update={"name": "top", "thickness_mm": 0.6,
+                                                      "fibre_angles_deg": [90.0, 180.0]})],
+                     # see demos/double_dome.toml: 0.01 mm made Newton crawl
+                     "solver.friction_regularisation_mm": 0.05})
+if quick:
+    base = base.updated({"process.stroke_mm": 15.0, "tools.punch.motion.travel_mm": 15.0})
 # -
 
 # ## The four interface variants
@@ -65,15 +69,11 @@ variants = {
 
 rows = []
 for label, v in variants.items():
-    data = copy.deepcopy(base)
-    data["name"] = "interface_" + label.replace(" ", "_")
-    data["interfaces"] = {"ply_ply": v["ply_ply"]}
-    if "temperature" in v:
-        data["temperature"] = v["temperature"]
     folder = out / label.replace(" ", "_")
-    data["output"] = {"directory": str(folder), "png": False, "vtx": False}
-    case, materials = parse_case(data, str(here / "hemisphere.toml"))
-    sim = build_simulation(case, materials, comm, progress=False)
+    case = base.updated({"name": "interface_" + label.replace(" ", "_"), "interfaces.ply_ply": v["ply_ply"],
+                         "temperature": v.get("temperature"),
+                         "output": {"directory": str(folder), "png": False, "vtx": False}})
+    sim = build_simulation(case, comm, progress=False)
     t0 = time.perf_counter()
     try:
         summary = sim.run()

@@ -20,19 +20,20 @@
 # Units: mm, N, s, MPa.
 
 # +
+import os
 from pathlib import Path
 
 import drape_fenicsx  # noqa: F401  (selects the DOLFINx build before dolfinx is imported)
-import numpy as np
 from mpi4py import MPI
 
 from drape_fenicsx.case import load_case
+from drape_fenicsx.case.build import build_simulation
 from drape_fenicsx.processes.stamps import start_order, start_time, stamp_positions
-from drape_fenicsx.runner import build_simulation
 
 comm = MPI.COMM_WORLD
-case_file = Path(__file__).with_name("segmented_stamps.toml")
-case, materials = load_case(case_file)
+case = load_case(Path(__file__).with_name("segmented_stamps.toml"))
+if os.environ.get("DRAPE_DEMO_QUICK") == "1":  # reduced size (tests): coarser mesh, first half of the sequence
+    case = case.updated({"mesh.element_size_mm": 12.0, "process.end_time_s": 0.5})
 # -
 
 # ## The sequence
@@ -40,7 +41,7 @@ case, materials = load_case(case_file)
 # `start_s` delays each profile; after its last point a stamp holds its position. The
 # offsets d(t) = s(t) m along each stamp's unit direction m:
 
-sim = build_simulation(case, materials, comm, case_file=str(case_file), progress=False)
+sim = build_simulation(case, comm, progress=False)
 tools = [tt.tool for tt in sim.model.tool_terms]
 if comm.rank == 0:
     print("stamps in order of their start:",

@@ -14,40 +14,47 @@
 # independent forming runs side by side on sub-communicators: on 2 ranks two runs at a time
 # (`drape_fenicsx.processes.sweep.parameter_sweep`), and plots zeta against k.
 #
+# The case is `demos/hemisphere.toml` changed by typed overrides (a 160 mm blank on 8 mm
+# elements, no blank holder); the springs are a process add-on passed to the builder.
+#
 # ```bash
 # mpirun -n 2 python demos/zeta_sweep.py            # k = 0, 5, 20, 50 N/mm
 # mpirun -n 2 python demos/zeta_sweep.py 0 20       # any stiffness values
+# DRAPE_DEMO_QUICK=1 python demos/zeta_sweep.py     # k = 0, 50 on 16 mm elements (tests)
 # ```
 #
 # Units: mm, N, s, MPa.
 
 # +
 import json
+import os
 import sys
 from pathlib import Path
 
 import drape_fenicsx  # noqa: F401  (selects the DOLFINx build before dolfinx is imported)
 from mpi4py import MPI
 
-from drape_fenicsx.materials import FibreTension, OrthotropicBending, ShearLaw, WovenFabric
-from drape_fenicsx.meshes.blank import rectangle_blank
-from drape_fenicsx.model import FormingModel
-from drape_fenicsx.ply import Ply
+from drape_fenicsx.case import load_case
+from drape_fenicsx.case.build import build_blank, build_simulation
 from drape_fenicsx.postprocess.wrinkling import wrinkling_parameter
 from drape_fenicsx.processes.sweep import parameter_sweep, plot_sweep
 from drape_fenicsx.processes.wrinkle_control import corner_springs
-from drape_fenicsx.simulation import Simulation
-from drape_fenicsx.solver import FormingSolver
-from drape_fenicsx.stepping import IncrementControl
-from drape_fenicsx.tools import PlateWithHole, Sphere, Tool, constant_speed_travel
 
 comm = MPI.COMM_WORLD
-stiffness_values = [float(v) for v in sys.argv[1:]] or [0.0, 5.0, 20.0, 50.0]
+quick = os.environ.get("DRAPE_DEMO_QUICK") == "1"
+stiffness_values = [float(v) for v in sys.argv[1:]] or ([0.0, 50.0] if quick else [0.0, 5.0, 20.0, 50.0])
 out = Path("results") / "zeta_sweep"
-SIZE, H, T, STROKE, SPEED = 160.0, 8.0, 1.2, 35.5, 10.0
-DAMPING = 1e-6  # N s/mm^3, numerical drag (reported by each run)
+SIZE, H, STROKE, SPEED = 160.0, 16.0 if quick else 8.0, 35.5, 10.0
 CORNER_RADIUS = 24.0  # mm: the nodes a corner spring is attached to
 FORMED = 0.85  # zeta at 85 % of the stroke, as seed 001 sec. 6.2.1
+hemisphere = load_case(Path(__file__).resolve().parent / "hemisphere.toml")
+case = hemisphere.updated({
+    "mesh": {"size_x_mm": SIZE, "size_y_mm": SIZE, "element_size_mm": H},
+    "tools": [hemisphere.tool("punch"), hemisphere.tool("die")],  # no blank holder: the flange wrinkles
+    "process.stroke_mm": STROKE, "tools.punch.motion.travel_mm": STROKE, "tools.punch.motion.speed_mm_s": SPEED,
+    "process.end_time_s": FORMED * STROKE / SPEED,
+    "solver": {"initial_increment_s": 0.05, "min_increment_s": 1e-4, "max_increment_s": 0.1,
+               "damping_Ns_per_mm3": 1e-6, "relaxed_residual_N": 0.0}})
 # -
 
 # ## One forming run
@@ -60,21 +67,13 @@ FORMED = 0.85  # zeta at 85 % of the stroke, as seed 001 sec. 6.2.1
 
 
 def run_one(k, subcomm):
-    mesh, facets = rectangle_blank(subcomm, SIZE, SIZE, H)
-    fabric = WovenFabric((FibreTension(2000.0, 0.01), FibreTension(2000.0, 0.01)),
-                         ShearLaw((0.012, 0.0, 0.03, 0.0, 0.02), locking_angle_deg=50.0, locking_stiffness=1.0),
-                         bending=OrthotropicBending(5.0, 5.0))
-    ply = Ply(mesh, fabric, T, (0.0, 90.0), areal_weight_g_m2=743.0, facet_tags=facets)
-    punch = Tool("punch", Sphere((0.0, 0.0, T / 2 + 50.5), 50.0), (0.0, 0.0, -1.0), "displacement",
-                 constant_speed_travel(SPEED, 0.0, STROKE), friction=0.2)
-    die = Tool("die", PlateWithHole((0.0, 0.0, -T / 2), (0.0, 0.0, 1.0), 55.0, 5.0), friction=0.2)
+    blank = build_blank(case, subcomm)
     c = SIZE / 2
     corners = [(-c, -c), (c, -c), (c, c), (-c, c)]
-    extras = [corner_springs(ply, corners, k, free_length=50.0, radius_mm=CORNER_RADIUS)] if k > 0 else []
-    model = FormingModel(ply, [punch, die], gravity=(0.0, 0.0, -9810.0), damping=DAMPING, extras=extras)
-    sim = Simulation(model, FormingSolver(model), IncrementControl(FORMED * STROKE / SPEED, 0.05, 1e-4, 0.1),
-                     stroke_tool="punch", progress=False)
+    extras = [corner_springs(blank, corners, k, free_length=50.0, radius_mm=CORNER_RADIUS)] if k > 0 else []
+    sim = build_simulation(case, subcomm, blank=blank, extras=extras, write=False, progress=False)
     summary = sim.run()
+    model, ply = sim.model, blank
     zeta = wrinkling_parameter(model)  # per ply (one here), 1/mm
     res = {"zeta_per_mm": [float(z) for z in zeta], "max_shear_angle_deg": summary["max_shear_angle_deg"],
            "draw_in_max_mm": summary["draw_in_max_mm"], "punch_force_N": summary["peak_tool_forces_N"]["punch"],

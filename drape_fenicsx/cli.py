@@ -46,9 +46,9 @@ def main(argv=None) -> int:
         if args.command == "check":
             from drape_fenicsx.case import load_case
 
-            case, _ = load_case(args.case)
+            case = load_case(args.case)
             if comm.rank == 0:
-                print(json.dumps(case.model_dump(), indent=2))
+                print(json.dumps(case.model_dump(mode="json"), indent=2))
             return 0
         if args.command == "calibrate":
             from drape_fenicsx.calibration.run import calibrate_file
@@ -65,7 +65,7 @@ def main(argv=None) -> int:
             if comm.rank == 0:
                 print(f"{out['diagnosis'].verdict['message']}; report and verdict.json in {out['output']}")
             return 0
-        from drape_fenicsx.runner import run_case_file
+        from drape_fenicsx.case.build import run_case_file
 
         summary = run_case_file(args.case, comm, args.output, progress=not args.no_progress,
                                 resume=args.resume)

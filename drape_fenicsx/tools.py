@@ -4,8 +4,8 @@ A tool is a solid region; its signed distance g(x) is positive outside, the outw
 gradient n = dg/dx points from the tool towards the ply. Primitives compose by union
 (min), intersection (max), difference and translation. All lengths in mm.
 
-Tools are data: ``shape_from_dict`` builds the geometry from a case-file table, e.g.
-``{type = "sphere", center_mm = [0, 0, 50.6], radius_mm = 50}``.
+Tools are data: a case-file table, e.g. ``{type = "sphere", center_mm = [0, 0, 50.6],
+radius_mm = 50}``, is validated and built by ``drape_fenicsx.case.shapes``.
 Each tool moves along its unit ``direction``: position offset d(t) = s(t) * direction,
 with the travel s(t) either prescribed (a time table) or, for force control (blank
 holders), solved so that the tool's normal contact force equals the target.
@@ -236,43 +236,6 @@ class Translated(Shape):
 
     def sdf_numpy(self, x):
         return self.child.sdf_numpy(x - np.asarray(self.offset))
-
-
-SHAPES = {
-    "plane": (Plane, {"point_mm": "point", "normal": "normal"}),
-    "sphere": (Sphere, {"center_mm": "center", "radius_mm": "radius"}),
-    "cylinder": (Cylinder, {"point_mm": "point", "axis": "axis", "radius_mm": "radius",
-                            "half_length_mm": "half_length"}),
-    "torus": (Torus, {"center_mm": "center", "axis": "axis", "major_radius_mm": "major_radius",
-                      "minor_radius_mm": "minor_radius"}),
-    "box": (RoundedBox, {"center_mm": "center", "half_extents_mm": "half_extents",
-                         "fillet_radius_mm": "fillet_radius"}),
-    "plate_with_hole": (PlateWithHole, {"point_mm": "point", "normal": "normal",
-                                        "hole_radius_mm": "hole_radius", "fillet_radius_mm": "fillet_radius"}),
-}
-
-
-# Shape types registered by other modules (drape_fenicsx.tooling): type -> builder(table) -> Shape.
-# Consulted first, so a registered type may nest shapes (its builder calls shape_from_dict).
-SHAPE_BUILDERS: dict = {}
-
-
-def shape_from_dict(d: dict) -> Shape:
-    """Build a Shape from a (validated) case-file table."""
-    kind = d["type"]
-    if kind in SHAPE_BUILDERS:
-        shape = SHAPE_BUILDERS[kind](d)
-    elif kind in ("union", "intersection"):
-        children = [shape_from_dict(c) for c in d["children"]]
-        shape = Union(children) if kind == "union" else Intersection(children)
-    elif kind == "difference":
-        shape = Difference(shape_from_dict(d["base"]), shape_from_dict(d["cut"]))
-    else:
-        cls, keys = SHAPES[kind]
-        shape = cls(**{attr: d[key] for key, attr in keys.items() if key in d})
-    if d.get("offset_mm") is not None:
-        shape = Translated(shape, tuple(d["offset_mm"]))
-    return shape
 
 
 @dataclass

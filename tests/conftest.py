@@ -15,6 +15,14 @@ SHARED = Path(__file__).resolve().parents[2] / "shared"
 REPO = Path(__file__).resolve().parents[1]
 
 
+def demo_case(changes=None, name: str = "hemisphere"):
+    """The case of ``demos/<name>.toml`` with typed overrides (dotted keys, validated like the file)."""
+    from drape_fenicsx.case import load_case
+
+    case = load_case(REPO / "demos" / f"{name}.toml")
+    return case.updated(changes) if changes else case
+
+
 def solve_steps(model, solver, times):
     """Advance ``model`` through the given end times; fail the test if Newton fails."""
     t_prev = model.time

@@ -11,7 +11,7 @@ from mpi4py import MPI
 from conftest import REPO
 from drape_fenicsx.case import load_case, parse_case
 from drape_fenicsx.errors import CaseError
-from drape_fenicsx.runner import build_simulation
+from drape_fenicsx.case.build import build_simulation
 
 BASE = tomllib.loads((REPO / "demos" / "hemisphere.toml").read_text())
 
@@ -88,8 +88,7 @@ def test_penetrating_tool_stops_before_solving_and_leaves_nothing_claimed_comple
         d["tools"][0]["shape"]["center_mm"] = [0.0, 0.0, 49.0]  # punch 1.6 mm into the ply
         d["mesh"]["element_size_mm"] = 20.0
         d["output"] = {"directory": str(tmp_path / "out"), "png": False}
-    case, materials = parse_case(_case(edit), "case.toml")
-    sim = build_simulation(case, materials, MPI.COMM_WORLD, case_file="case.toml", progress=False)
+    sim = build_simulation(parse_case(_case(edit), "case.toml"), MPI.COMM_WORLD, progress=False)
     with pytest.raises(CaseError, match=r"\[tools.punch\] the tool penetrates the blank"):
         sim.run()
     status = json.loads((tmp_path / "out" / "status.json").read_text())
@@ -119,8 +118,7 @@ def test_bad_input_raises_on_every_rank_without_hanging(tmp_path_factory):
         d["tools"][0]["shape"]["center_mm"] = [0.0, 0.0, 49.0]
         d["mesh"]["element_size_mm"] = 20.0
         d["output"] = {"directory": out, "png": False}
-    case, materials = parse_case(_case(edit), "case.toml")
-    sim = build_simulation(case, materials, comm, case_file="case.toml", progress=False)
+    sim = build_simulation(parse_case(_case(edit), "case.toml"), comm, progress=False)
     with pytest.raises(CaseError):
         sim.run()
     comm.barrier()  # reached by every rank: nobody is stuck in a collective

@@ -16,7 +16,6 @@ import signal
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -70,19 +69,24 @@ def _is_aot(v):
     return isinstance(v, list) and v and all(isinstance(x, dict) for x in v)
 
 
-def hemisphere_data(out: Path, element=10.0, stroke=15.0, checkpoint_every=2, solver=None):
-    data = tomllib.loads((REPO / "demos" / "hemisphere.toml").read_text())
-    data["mesh"]["element_size_mm"] = element
-    data["process"]["stroke_mm"] = stroke
-    data["tools"][0]["motion"]["travel_mm"] = stroke
-    data["output"] = {"directory": str(out), "png": False, "vtx": True, "checkpoint_every": checkpoint_every}
-    data["solver"].update(solver or {})
-    return data
+def hemisphere_case(out: Path, element=10.0, stroke=15.0, checkpoint_every=2, solver=None, changes=None):
+    """The hemisphere demo, coarse and short, with checkpoints (a typed ``Case``)."""
+    from conftest import demo_case
+
+    return demo_case({"mesh.element_size_mm": element, "process.stroke_mm": stroke,
+                      "tools.punch.motion.travel_mm": stroke,
+                      "output": {"directory": str(out), "png": False, "vtx": True, "checkpoint_every": checkpoint_every},
+                      **{f"solver.{k}": v for k, v in (solver or {}).items()}, **(changes or {})})
+
+
+def case_text(case) -> str:
+    """A case as a TOML file."""
+    return dump_toml(case.model_dump(mode="json", exclude_none=True))
 
 
 def write_case(path: Path, out: Path, **kw) -> Path:
     """The hemisphere demo, coarse and short, with checkpoints, as a case file."""
-    path.write_text(dump_toml(hemisphere_data(out, **kw)))
+    path.write_text(case_text(hemisphere_case(out, **kw)))
     return path
 
 
@@ -185,13 +189,12 @@ def test_resume_without_checkpoint_is_a_clean_error(tmp_path):
     assert "--resume" in r.stderr and "no complete checkpoint" in r.stderr
 
 
-def _stack_data(out):
+def _stack_case(out):
     """Two plies (0/90 and +-45, 0.6 mm each) on the coarse hemisphere: ply-ply contact and its slip."""
-    d = hemisphere_data(out, element=12.0, stroke=4.0, checkpoint_every=1)
-    p = dict(d["plies"][0], thickness_mm=0.6)
-    d["plies"] = [p, dict(p, name="ply1", fibre_angles_deg=[45.0, -45.0])]
-    d["output"]["vtx"] = False
-    return d
+    case = hemisphere_case(out, element=12.0, stroke=4.0, checkpoint_every=1)
+    p = case.plies[0].model_copy(update={"thickness_mm": 0.6})
+    return case.updated({"plies": [p, p.model_copy(update={"name": "ply1", "fibre_angles_deg": [45.0, -45.0]})],
+                         "output.vtx": False})
 
 
 def test_a_stack_resumes_exactly(tmp_path):
@@ -199,13 +202,11 @@ def test_a_stack_resumes_exactly(tmp_path):
     displacement and accumulated inter-ply slip end exactly where they did."""
     from mpi4py import MPI
 
-    from drape_fenicsx.case import parse_case
-    from drape_fenicsx.runner import build_simulation
+    from drape_fenicsx.case.build import build_simulation
 
     sims = []
     for resume in (False, True):
-        case, materials = parse_case(_stack_data(tmp_path / "stack"), "stack.toml")
-        sim = build_simulation(case, materials, MPI.COMM_SELF, progress=False, resume=resume)
+        sim = build_simulation(_stack_case(tmp_path / "stack"), MPI.COMM_SELF, progress=False, resume=resume)
         summary = sim.run()
         sims.append((sim, summary))
     (a, sa), (b, sb) = sims
@@ -220,18 +221,19 @@ def _worker(argv):
     import drape_fenicsx  # noqa: F401
     from mpi4py import MPI
 
-    from drape_fenicsx import cli, runner
+    from drape_fenicsx import cli
+    from drape_fenicsx.case import build as case_build
     from drape_fenicsx.checkpoint import node_keys
 
     case, out = argv[0], argv[1]
     captured = {}
-    build = runner.build_simulation
+    build = case_build.build_simulation
 
     def capture(*a, **k):
         captured["sim"] = sim = build(*a, **k)
         return sim
 
-    runner.build_simulation = capture
+    case_build.build_simulation = capture  # (the CLI's run_case_file looks it up at call time)
     rc = cli.main(["run", case, "--no-progress"] + (["--resume"] if "--resume" in argv else []))
     if rc != 0:
         return rc

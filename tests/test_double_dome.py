@@ -1,39 +1,26 @@
-"""Double-dome case (issue 3): stacking from the case file, symmetry of the formed shear.
+"""Double-dome case: stacking from the case file, symmetry of the formed shear.
 
 The full-stroke [0/90/0] benchmark is a script (benchmarks/double_dome.py); these tests
 use the same case file with a coarse mesh and part of the stroke.
 """
-
-import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
 from mpi4py import MPI
 from scipy.spatial import cKDTree
 
-import drape_fenicsx  # noqa: F401
-from drape_fenicsx.case import parse_case
+from conftest import demo_case
+from drape_fenicsx.case.build import build_blank, build_simulation
 from drape_fenicsx.laminate import Laminate
-from drape_fenicsx.runner import build_blank, build_simulation
-
-CASE = Path(__file__).resolve().parent.parent / "demos" / "double_dome.toml"
-
-
-def _case_data(**mesh):
-    data = tomllib.loads(CASE.read_text())
-    data["mesh"].update(mesh)
-    return data
 
 
 def test_orientation_and_stacking_order_from_case_file():
     """Each ply of the case file gets its own angles, thickness and height, bottom to top."""
-    data = _case_data(size_x_mm=120.0, size_y_mm=80.0, element_size_mm=10.0)
     spec = [("bottom", 0.3, 0.0), ("middle", 0.5, 45.0), ("top", 0.4, 90.0)]
-    data["plies"] = [{"name": n, "material": "twintex", "thickness_mm": t, "fibre_angles_deg": [a, a + 90.0]}
-                     for n, t, a in spec]
-    case, materials = parse_case(data, str(CASE))
-    lam = build_blank(case, materials, MPI.COMM_SELF)
+    case = demo_case({"mesh.size_x_mm": 120.0, "mesh.size_y_mm": 80.0, "mesh.element_size_mm": 10.0,
+                      "plies": [{"name": n, "material": "twintex", "thickness_mm": t, "fibre_angles_deg": [a, a + 90.0]}
+                                for n, t, a in spec]}, name="double_dome")
+    lam = build_blank(case, MPI.COMM_SELF)
     assert isinstance(lam, Laminate)
     assert [layer.name for layer in lam.layers] == ["bottom", "middle", "top"]
     total = sum(t for _, t, _ in spec)
@@ -65,13 +52,11 @@ def test_orientation_and_stacking_order_from_case_file():
 @pytest.fixture(scope="module")
 def formed_single_ply(tmp_path_factory):
     """One 0/90 ply, 10 mm mesh, first 18 mm of the double-dome stroke (about 25 s)."""
-    data = _case_data(element_size_mm=10.0)
-    data["plies"] = [dict(data["plies"][0], thickness_mm=1.5, name="ply")]
-    data["process"]["end_time_s"] = 1.8
-    data["output"] = {"directory": str(tmp_path_factory.mktemp("dd")), "png": False, "vtx": False}
-    case, materials = parse_case(data, str(CASE))
-    sim = build_simulation(case, materials, MPI.COMM_SELF, progress=False)
-    sim.per_ply = False
+    case = demo_case(name="double_dome")
+    case = case.updated({"mesh.element_size_mm": 10.0, "process.end_time_s": 1.8,
+                         "plies": [case.plies[0].model_copy(update={"thickness_mm": 1.5, "name": "ply"})],
+                         "output": {"directory": str(tmp_path_factory.mktemp("dd")), "png": False, "vtx": False}})
+    sim = build_simulation(case, MPI.COMM_SELF, progress=False, per_ply=False)
     summary = sim.run()
     return sim, summary
 

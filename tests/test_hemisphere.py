@@ -1,29 +1,24 @@
 """The hemisphere demo case: mesh sensitivity and 1-rank vs 2-rank agreement."""
 
-import tomllib
-
 import numpy as np
 import pytest
 from mpi4py import MPI
 
-from conftest import REPO
-from drape_fenicsx.case import parse_case
-from drape_fenicsx.runner import build_simulation
+from conftest import demo_case
+from drape_fenicsx.case.build import build_simulation
 
 
 def hemisphere_case(element_size, stroke=None, output=None):
-    data = tomllib.loads((REPO / "demos" / "hemisphere.toml").read_text())
-    data["mesh"]["element_size_mm"] = element_size
+    changes = {"mesh.element_size_mm": element_size,
+               "output": {"directory": str(output), "png": False, "vtx": False} if output else {"png": False}}
     if stroke is not None:
-        data["process"]["stroke_mm"] = stroke
-        data["tools"][0]["motion"]["travel_mm"] = stroke
-    data["output"] = {"directory": str(output), "png": False, "vtx": False} if output else {"png": False}
-    return parse_case(data, "demos/hemisphere.toml")
+        changes.update({"process.stroke_mm": stroke, "tools.punch.motion.travel_mm": stroke})
+    return demo_case(changes)
 
 
 def run(element_size, comm, tmp_path, stroke=None):
-    case, materials = hemisphere_case(element_size, stroke, tmp_path / f"h{element_size}_{comm.size}")
-    sim = build_simulation(case, materials, comm, progress=False)
+    case = hemisphere_case(element_size, stroke, tmp_path / f"h{element_size}_{comm.size}")
+    sim = build_simulation(case, comm, progress=False)
     summary = sim.run()
     return sim, summary
 

@@ -209,16 +209,14 @@ def test_malformed_stl_tools(tmp_path_factory, kind, seed):
     f = tmp_path_factory.mktemp("stl") / "punch.stl"
     write_surface(f, P, T, kind)
     try:
-        case, _ = parse_case(stl_case(f), "stl.toml")
+        case = parse_case(stl_case(f), "stl.toml")
     except CaseError as err:
         _assert_clean(err, "stl.toml")
         assert err.key == "tools[0].shape", err
         assert kind not in REPAIRABLE, (kind, err)
         return
     assert kind in REPAIRABLE, kind
-    from drape_fenicsx.tools import shape_from_dict
-
-    shape = shape_from_dict(case.tools[0].shape)
+    shape = case.tools[0].shape.build()
     assert shape.closed and len(shape.triangles) == 8
 
 
@@ -240,10 +238,9 @@ def _penetration_case(z_center, radius=50.0):
 
 
 def _start(data, comm, tmp):
-    from drape_fenicsx.runner import build_simulation
+    from drape_fenicsx.case.build import build_simulation
 
-    case, materials = parse_case(data, "inside.toml")
-    sim = build_simulation(case, materials, comm, case_file="inside.toml", output_dir=str(tmp), progress=False)
+    sim = build_simulation(parse_case(data, "inside.toml"), comm, output_dir=str(tmp), progress=False)
     sim.check_initial_state()
     return sim
 
@@ -278,11 +275,10 @@ def test_tools_starting_inside_the_blank(clear_start, z):
 
 
 def test_a_tool_inside_the_blank_is_refused_from_the_case_file(tmp_path):
-    from drape_fenicsx.runner import build_simulation
+    from drape_fenicsx.case.build import build_simulation
 
-    case, materials = parse_case(_penetration_case(30.0), "inside.toml")
-    sim = build_simulation(case, materials, MPI.COMM_SELF, case_file="inside.toml", output_dir=str(tmp_path),
-                           progress=False)
+    sim = build_simulation(parse_case(_penetration_case(30.0), "inside.toml"), MPI.COMM_SELF,
+                           output_dir=str(tmp_path), progress=False)
     with pytest.raises(CaseError) as info:
         sim.run()
     _assert_clean(info.value, "inside.toml")

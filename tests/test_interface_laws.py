@@ -356,19 +356,19 @@ def _case_dict():
 
 
 def test_case_interface_and_temperature_tables():
-    from drape_fenicsx.case import parse_case
-    from drape_fenicsx.case_interfaces import apply_temperature
-    from drape_fenicsx.errors import CaseError
-    from drape_fenicsx.runner import build_tools
     from drape_fenicsx import thermal
+    from drape_fenicsx.case import parse_case
+    from drape_fenicsx.case.build import build_tools
+    from drape_fenicsx.case.temperature import apply
+    from drape_fenicsx.errors import CaseError
 
-    case, _ = parse_case(_case_dict(), "case.toml")
+    case = parse_case(_case_dict(), "case.toml")
     punch, die = build_tools(case)
     assert isinstance(punch.interface, il.OrientationDependent)
     assert isinstance(punch.interface.base, il.CrossCoulombAdhesion) and punch.interface.base.mu == 0.203
     assert isinstance(die.interface, il.Tack) and isinstance(die.interface.base, il.TableCoulomb)
     ply = _ply()
-    apply_temperature(ply, case.temperature)
+    apply(case.temperature, ply)
     assert thermal.field_range(ply.temperature) == pytest.approx((120.0, 160.0))
     bad = _case_dict()
     bad["tools"][0]["friction"] = 0.2

@@ -227,37 +227,31 @@ def test_small_diaphragm_run_conforms_the_ply_to_the_tool():
 
 
 def _stamp_case(layers=None):
-    import tomllib
+    from conftest import demo_case
 
-    from conftest import REPO
-
-    data = tomllib.loads((REPO / "demos" / "hemisphere.toml").read_text())
-    data["tools"] = [
-        {"name": "die", "shape": {"type": "plane", "point_mm": [0, 0, -0.6], "normal": [0, 0, 1]}},
-        {"name": "S1", "shape": {"type": "box", "center_mm": [0, 0, 5], "half_extents_mm": [10, 10, 2]},
-         "motion": {"control": "displacement", "direction": [0.3, 0.0, -1.0], "start_s": 0.4,
-                    "travel_table": {"x": [0.0, 0.2, 0.5], "y": [0.0, 1.0, 3.0]}}},
-    ]
+    die = {"name": "die", "shape": {"type": "plane", "point_mm": [0, 0, -0.6], "normal": [0, 0, 1]}}
     if layers is not None:
-        data["tools"][0]["layers"] = layers
-    data["process"]["stroke_tool"] = "S1"
-    data["process"]["stroke_mm"] = 3.0
-    return data
+        die["layers"] = layers
+    return demo_case({"tools": [die, {"name": "S1", "shape": {"type": "box", "center_mm": [0, 0, 5],
+                                                               "half_extents_mm": [10, 10, 2]},
+                                      "motion": {"control": "displacement", "direction": [0.3, 0.0, -1.0],
+                                                 "start_s": 0.4,
+                                                 "travel_table": {"x": [0.0, 0.2, 0.5], "y": [0.0, 1.0, 3.0]}}}],
+                      "process.stroke_tool": "S1", "process.stroke_mm": 3.0})
 
 
 def test_case_file_stamp_keys_delay_hold_slant_and_layers():
-    from drape_fenicsx.case import parse_case
+    from drape_fenicsx.case.build import build_tools, stroke_end_time
     from drape_fenicsx.errors import CaseError
-    from drape_fenicsx.runner import build_tools, stroke_end_time
 
-    case, _ = parse_case(_stamp_case(layers=[0]), "stamps.toml")
+    case = _stamp_case(layers=[0])
     die, s1 = build_tools(case)
     assert die.layers == (0,)
     assert [s1.travel_at(t) for t in (0.0, 0.4, 0.5, 0.9, 5.0)] == pytest.approx([0.0, 0.0, 0.5, 3.0, 3.0])
     assert np.allclose(s1.direction, np.array([0.3, 0.0, -1.0]) / math.hypot(0.3, 1.0))
     assert stroke_end_time(case) == pytest.approx(0.9)
     with pytest.raises(CaseError) as err:
-        parse_case(_stamp_case(layers=[3]), "stamps.toml")
+        _stamp_case(layers=[3])
     assert "tools[0].layers" in str(err.value) and "0..0" in str(err.value)
 
 
@@ -331,12 +325,11 @@ def test_corner_blank_holders_press_each_corner_with_its_normal_force():
 
 def test_segmented_stamps_demo_case_parses_with_the_seed004_sequence():
     """demos/segmented_stamps.toml: holders first, then the middle segment, then the slanted ones."""
-    from conftest import REPO
-    from drape_fenicsx.case import load_case
+    from conftest import demo_case
+    from drape_fenicsx.case.build import build_tools, stroke_end_time
     from drape_fenicsx.processes.stamps import start_order, start_time
-    from drape_fenicsx.runner import build_tools, stroke_end_time
 
-    case, _ = load_case(REPO / "demos" / "segmented_stamps.toml")
+    case = demo_case(name="segmented_stamps")
     tools = build_tools(case)
     order = start_order(tools)
     assert order[:2] == ["S1", "S2"] and order[2] == "S3" and set(order[3:5]) == {"S4", "S5"}

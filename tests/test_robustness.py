@@ -13,27 +13,25 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from drape_fenicsx.case import parse_case
-from drape_fenicsx.runner import build_simulation
-from test_checkpoint import dump_toml, hemisphere_data, run
+from drape_fenicsx.case.build import build_simulation
+from test_checkpoint import case_text, hemisphere_case, run
 
 def _jump_case(out, **solver):
     """The punch jumps by 20 mm within 0.1 ms at t = 0.8 s: no increment >= min_increment_s converges."""
-    d = hemisphere_data(out, checkpoint_every=2, stroke=30.0,
-                        solver={"min_increment_s": 0.02, "petsc_options": {"snes_max_it": 12}, **solver})
-    d["tools"][0]["motion"] = {"control": "displacement", "direction": [0.0, 0.0, -1.0],
-                               "travel_table": {"x": [0.0, 0.8, 0.8001, 3.0], "y": [0.0, 8.0, 28.0, 40.0]}}
-    return d
+    return hemisphere_case(out, checkpoint_every=2, stroke=30.0,
+                           solver={"min_increment_s": 0.02, "petsc_options": {"snes_max_it": 12}, **solver},
+                           changes={"tools.punch.motion": {
+                               "control": "displacement", "direction": [0.0, 0.0, -1.0],
+                               "travel_table": {"x": [0.0, 0.8, 0.8001, 3.0], "y": [0.0, 8.0, 28.0, 40.0]}}})
 
 
 def test_a_failing_increment_mid_stroke_recovers_by_cut_back(tmp_path):
     """Newton capped at 7 iterations: the increments grow (easy steps) until one mid-stroke needs
     more and fails; it is retried with half the length and the run completes the stroke."""
-    d = hemisphere_data(tmp_path / "out", checkpoint_every=0,
-                        solver={"initial_increment_s": 0.1, "max_increment_s": 1.0, "min_increment_s": 0.01,
-                                "petsc_options": {"snes_max_it": 7}})
-    case, materials = parse_case(d, "cutback.toml")
-    sim = build_simulation(case, materials, MPI.COMM_SELF, progress=False)
+    case = hemisphere_case(tmp_path / "out", checkpoint_every=0,
+                           solver={"initial_increment_s": 0.1, "max_increment_s": 1.0, "min_increment_s": 0.01,
+                                   "petsc_options": {"snes_max_it": 7}})
+    sim = build_simulation(case, MPI.COMM_SELF, progress=False)
     failures = []
     failed = sim.control.failed
 
@@ -58,7 +56,7 @@ def test_a_case_that_cannot_converge_stops_cleanly(tmp_path, ranks):
     (history, fields, report), marks the folder failed and leaves no summary.json."""
     out = tmp_path / "out"
     case = tmp_path / "jump.toml"
-    case.write_text(dump_toml(_jump_case(out)))
+    case.write_text(case_text(_jump_case(out)))
     t0 = time.monotonic()
     r = run(ranks, "-m", "drape_fenicsx", "run", str(case), "--no-progress", timeout=240)
     assert r.returncode == 3, (r.returncode, r.stderr[-2000:])
@@ -78,9 +76,7 @@ def test_a_case_that_cannot_converge_stops_cleanly(tmp_path, ranks):
     assert (out / "report.md").exists()
     assert (out / "checkpoints").is_dir()  # kept: a resume may try other [solver] settings
     if ranks == 1:  # ... but not another case
-        data = _jump_case(out)
-        data["tools"][0]["friction"] = 0.3
-        case.write_text(dump_toml(data))
+        case.write_text(case_text(_jump_case(out).updated({"tools.punch.friction": 0.3})))
         r = run(1, "-m", "drape_fenicsx", "run", str(case), "--resume", "--no-progress", timeout=240)
         assert r.returncode == 2 and "the case changed since checkpoint" in r.stderr, r.stderr[-2000:]
 
@@ -92,10 +88,8 @@ def _u(sim):
 def test_same_input_gives_bitwise_the_same_result_on_one_rank(tmp_path):
     results = []
     for k in range(2):
-        d = hemisphere_data(tmp_path / f"o{k}", checkpoint_every=0)
-        d["output"]["vtx"] = False
-        case, materials = parse_case(d, "det.toml")
-        sim = build_simulation(case, materials, MPI.COMM_SELF, progress=False)
+        case = hemisphere_case(tmp_path / f"o{k}", checkpoint_every=0).updated({"output.vtx": False})
+        sim = build_simulation(case, MPI.COMM_SELF, progress=False)
         s = sim.run()
         results.append((_u(sim), [tuple(r.values()) for r in sim.history], s["newton_iterations"]))
     (u0, h0, n0), (u1, h1, n1) = results

@@ -35,8 +35,8 @@ from drape_fenicsx.tables import Table1D
 from drape_fenicsx.tooling import (Dilated, DoubleDome, DoubleDomeGeometry, PeanutProfile, RoundDifference,
                                    RoundIntersection, TriangulatedShape, chord_error, tessellate, write_stl)
 from drape_fenicsx.tooling.primitives import NP
-from drape_fenicsx.tools import Cylinder, PlateWithHole, Plane, RoundedBox, Sphere, Tool, constant_speed_travel, \
-    shape_from_dict
+from drape_fenicsx.case.shapes import build_shape
+from drape_fenicsx.tools import Cylinder, PlateWithHole, Plane, RoundedBox, Sphere, Tool, constant_speed_travel
 
 SMALL_DOME = DoubleDome((2.0, -1.0, 4.0), 15.0, 12.0, 20.0, "up")
 NEW_SHAPES = {
@@ -187,7 +187,7 @@ def test_punch_die_clearance_along_the_whole_opening():
     edge = np.array([[0.5 * length, 0.0, zf], [75.0, 0.5 * width, zf]])
     np.testing.assert_allclose(die.sdf_numpy(edge), 0.0, atol=1e-9)
     # the sampled points are the punch surface at full stroke
-    punch_closed = shape_from_dict(dict(geo.shape_tables(T_STACK)["punch"], center_mm=[0.0, 0.0, za]))
+    punch_closed = build_shape(dict(geo.shape_tables(T_STACK)["punch"], center_mm=[0.0, 0.0, za]))
     assert np.abs(punch_closed.sdf_numpy(pts)).max() < 1e-9
 
 
@@ -218,12 +218,12 @@ def _minimal_case(tool_tables):
 
 def test_case_tables_validate_and_build_the_same_tools():
     from drape_fenicsx.case import parse_case
-    from drape_fenicsx.runner import build_tools
+    from drape_fenicsx.case.build import build_tools
 
     geo = DoubleDomeGeometry()
     kw = dict(stroke_mm=40.0, speed_mm_s=10.0, holder_force_N=150.0, stack_thickness_mm=T_STACK,
               friction={"punch": 0.2, "die": 0.25, "holder": 0.3})
-    case, _ = parse_case(_minimal_case(geo.case_tables(**kw)), "double_dome.toml")
+    case = parse_case(_minimal_case(geo.case_tables(**kw)), "double_dome.toml")
     built = build_tools(case)
     ref = geo.tools(**kw)
     rng = np.random.default_rng(4)
@@ -288,7 +288,7 @@ def test_open_surface_orientation_and_flip(tmp_path):
     np.testing.assert_allclose(face.sdf_numpy(q), [2.0, -0.5, 10.0], atol=1e-12)
     np.testing.assert_allclose(TriangulatedShape(P, T, flip=True).sdf_numpy(q[:2]), [-2.0, 0.5], atol=1e-12)
     write_stl(tmp_path / "face.stl", face.points, face.triangles)
-    back = shape_from_dict({"type": "stl", "file": str(tmp_path / "face.stl")})
+    back = build_shape({"type": "stl", "file": str(tmp_path / "face.stl")})
     np.testing.assert_allclose(back.sdf_numpy(q[:2]), [2.0, -0.5], atol=1e-5)  # float32 file
     fin = np.array([[0.0, 0, 0], [10, 0, 0], [5, 5, 0], [5, -5, 0], [5, 0, 5]])
     with pytest.raises(ValueError, match="more than two"):  # three faces on one edge
@@ -386,7 +386,7 @@ def _stl_sphere(h, tmp_path):
     P, T = tessellate(SPHERE, (c - R_PUNCH - 2 * h, c + R_PUNCH + 2 * h), h)
     path = tmp_path / f"sphere_{h:g}.stl"
     write_stl(path, P, T)
-    shape = shape_from_dict({"type": "stl", "file": str(path)})  # through the case-file path
+    shape = build_shape({"type": "stl", "file": str(path)})  # through the case-file path
     return shape, chord_error(SPHERE, shape.points, shape.triangles)
 
 
@@ -426,7 +426,7 @@ def test_stl_tool_one_and_two_ranks_agree(tmp_path_factory):
     serial = comm.bcast(serial, root=0)
     if isinstance(serial, Exception):
         raise serial
-    shape = shape_from_dict({"type": "stl", "file": str(tmp / "sphere_4.stl")})  # every rank reads it
+    shape = build_shape({"type": "stl", "file": str(tmp / "sphere_4.stl")})  # every rank reads it
     m2, F2, _ = _form(shape, comm)
     X2, U2 = _gathered(m2, comm)
     (X1, U1), F1 = serial

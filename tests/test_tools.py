@@ -7,8 +7,9 @@ from mpi4py import MPI
 
 from drape_fenicsx.meshes.blank import structured_rectangle
 from drape_fenicsx.tables import Table1D
+from drape_fenicsx.case.shapes import build_shape
 from drape_fenicsx.tools import (Cylinder, Difference, Plane, PlateWithHole, RoundedBox, Sphere, Tool, Torus,
-                                 Translated, Union, constant_speed_travel, shape_from_dict)
+                                 Translated, Union, constant_speed_travel)
 
 SHAPES = {
     "plane": Plane((0, 0, -1.0), (0, 0.6, 0.8)),
@@ -60,7 +61,7 @@ def test_signed_distances_analytic():
 
 
 def test_shapes_from_case_tables_and_motion_profiles():
-    shape = shape_from_dict({"type": "union", "offset_mm": [0, 0, 5.0], "children": [
+    shape = build_shape({"type": "union", "offset_mm": [0, 0, 5.0], "children": [
         {"type": "sphere", "center_mm": [0, 0, 0], "radius_mm": 2.0},
         {"type": "box", "center_mm": [10, 0, 0], "half_extents_mm": [1, 1, 1], "fillet_radius_mm": 0.0}]})
     assert shape.sdf_numpy(np.array([[0.0, 0.0, 10.0]]))[0] == pytest.approx(3.0)

@@ -6,8 +6,9 @@ formed part (field, formed frame, deg) and 3D-scan points of the formed surface 
 ``scan``: registration only). Condition ``punch_speed_mm_s`` (one FE run per distinct speed).
 
 Forward model. ``run_forming`` builds the case of ``demos/hemisphere.toml`` (or any single-ply
-rectangle case) like ``runner.build_simulation`` but with the parameters as ``fem.Constant``s,
-so every run reuses the same compiled forms (only the mesh and the Constants change):
+rectangle case) with the one builder (``drape_fenicsx.case.build``) from the case with typed
+overrides, its friction law and shear scale as ``fem.Constant`` s, so every run reuses the same
+compiled forms (only the mesh and the Constants change):
 
 * friction on every tool (``DiagnosisFriction``, an ``InterfaceLaw``):
       tau = (mu + dmu_dT (T - T_ref)) p + c_visc |v_slip|   (viscous part only in contact)
@@ -30,12 +31,10 @@ from the scan points (``recordings.register``). Under MPI every rank gathers the
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import hashlib
 import json
 import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -89,11 +88,15 @@ class DiagnosisFriction(_interface_base()):
 
 
 class _ScaledShear:
-    def __init__(self, law, scale, beta, T_ref, holder):
-        self.law, self.scale, self.beta, self.T_ref, self.holder = law, scale, beta, T_ref, holder
+    """The shear law times s (1 + beta (T - T_ref)); s, beta and T are read from ``holder`` when the
+    forms are built (they live on the blank's mesh, which is built with this law)."""
+
+    def __init__(self, law, T_ref, holder):
+        self.law, self.T_ref, self.holder = law, T_ref, holder
 
     def energy(self, gamma):
-        return self.scale * (1.0 + self.beta * (self.holder["T"] - self.T_ref)) * self.law.energy(gamma)
+        h = self.holder
+        return h["scale"] * (1.0 + h["beta"] * (h["T"] - self.T_ref)) * self.law.energy(gamma)
 
     def __getattr__(self, item):
         return getattr(self.law, item)
@@ -153,65 +156,51 @@ def run_forming(settings: FormingSettings, params: dict, speed_mm_s: float, comm
 
 def _run_forming(settings, p, speed_mm_s, comm, inc_factor):
     from dolfinx import fem
-    from dolfinx import mesh as dmesh
 
-    from drape_fenicsx import thermal
-    from drape_fenicsx.case import parse_case
-    from drape_fenicsx.meshes.blank import rectangle_blank
-    from drape_fenicsx.model import FormingModel
-    from drape_fenicsx.ply import Ply
-    from drape_fenicsx.runner import build_tools, model_options, stroke_end_time
-    from drape_fenicsx.simulation import Simulation
-    from drape_fenicsx.solver import FormingSolver
-    from drape_fenicsx.stepping import IncrementControl
-    from drape_fenicsx.tables import Table1D
+    from drape_fenicsx.case import load_case
+    from drape_fenicsx.case.build import build_blank, build_simulation, build_tools, stroke_end_time
 
-    d = tomllib.loads(Path(settings.case_file).read_text())
-    d = copy.deepcopy(d)
-    d["mesh"]["element_size_mm"] = float(settings.element_size_mm)
-    max_inc = inc_factor * float(settings.max_stroke_increment_mm) / float(speed_mm_s)
-    d["solver"]["max_increment_s"] = max_inc
-    d["solver"]["initial_increment_s"] = min(max_inc, d["solver"].get("initial_increment_s", 0.1))
-    for t in d["tools"]:
-        if t["name"] == d["process"]["stroke_tool"]:
-            t["motion"]["speed_mm_s"] = float(speed_mm_s)
-            start = float(t["motion"].get("start_s", 0.0))
-    d["process"]["end_time_s"] = start + settings.stroke_fraction * d["process"]["stroke_mm"] / float(speed_mm_s)
-    d.pop("temperature", None)
+    case = load_case(settings.case_file)
+    stroke_tool = case.process.stroke_tool
+    speed = float(speed_mm_s)
+    max_inc = inc_factor * float(settings.max_stroke_increment_mm) / speed
+    start = case.tool(stroke_tool).motion.start_s
+    changes = {"mesh.element_size_mm": float(settings.element_size_mm),
+               "solver.max_increment_s": max_inc,
+               "solver.initial_increment_s": min(max_inc, case.solver.initial_increment_s),
+               "solver.relaxed_residual_N": 0.0,  # finite-difference sensitivities need tight convergence
+               f"tools.{stroke_tool}.motion.speed_mm_s": speed,
+               "process.end_time_s": start + settings.stroke_fraction * case.process.stroke_mm / speed,
+               # the process temperature field, known to the diagnosing model
+               "temperature": {"kind": "centre_to_edge", "centre_C": settings.T_centre_C,
+                               "edge_C": settings.T_edge_C},
+               "process.gravity_mm_s2": [g * (1.0 + float(p["w_rel"])) for g in case.process.gravity_mm_s2]}
     if settings.holder_force_N is not None:
-        for t in d["tools"]:
-            if t.get("motion", {}).get("control") == "force":
-                t["motion"]["force_N"] = float(settings.holder_force_N)
-    case, materials = parse_case(d, settings.case_file)
-    ms, ps = case.mesh, case.plies[0]
-    msh, facet_tags = rectangle_blank(comm, ms.size_x_mm, ms.size_y_mm, ms.element_size_mm, center=ms.center_mm)
-    c_scale, c_beta = fem.Constant(msh, float(p["s_shear"])), fem.Constant(msh, float(p["beta_T"]))
+        changes.update({f"tools.{t.name}.motion.force_N": float(settings.holder_force_N)
+                        for t in case.tools if t.motion.control == "force"})
+    case = case.updated(changes)
+    if p["loss"] != 0.0:  # F(t) = F0 (1 - loss t / t_end)
+        t_end = stroke_end_time(case) if case.process.end_time_s is None else case.process.end_time_s
+        tables = {}
+        for spec, tool in zip(case.tools, build_tools(case)):
+            if tool.control == "force":
+                F0 = float(tool.force(0.0))
+                tables[f"tools.{spec.name}.motion.force_table"] = {"x": [0.0, t_end],
+                                                                   "y": [F0, F0 * (1.0 - float(p["loss"]))]}
+        case = case.updated(tables)
+    # shear scale and friction law as Constants: every run re-uses the same compiled forms
+    ps = case.plies[0]
     holder = {}
-    mat = materials[ps.material].build(ps.material)
-    mat = dataclasses.replace(mat, shear=_ScaledShear(mat.shear, c_scale, c_beta, settings.T_ref_C, holder))
-    ply = Ply(msh, mat, ps.thickness_mm, ps.fibre_angles_deg, z0=ps.z_mm, areal_weight_g_m2=ps.areal_weight_g_m2,
-              name=ps.name, facet_tags=facet_tags)
-    thermal.set_temperature(ply, thermal.centre_to_edge(ply, settings.T_centre_C, settings.T_edge_C))
-    holder["T"] = ply.temperature
-    law = DiagnosisFriction(msh, settings.T_ref_C)
+    mat = case.materials[ps.material].build(ps.material)
+    mat = dataclasses.replace(mat, shear=_ScaledShear(mat.shear, settings.T_ref_C, holder))
+    blank = build_blank(case, comm, materials={ps.material: mat})
+    holder.update(scale=fem.Constant(blank.mesh, float(p["s_shear"])), beta=fem.Constant(blank.mesh, float(p["beta_T"])),
+                  T=blank.temperature)
+    law = DiagnosisFriction(blank.mesh, settings.T_ref_C)
     law.mu.value, law.dmu_dT.value, law.c_visc.value = float(p["mu"]), float(p["dmu_dT"]), float(p["c_visc"])
-    t_end = case.process.end_time_s or stroke_end_time(case)
-    tools = []
-    for t in build_tools(case):
-        t = dataclasses.replace(t, interface=law)
-        if t.control == "force" and p["loss"] != 0.0:
-            F0 = float(t.force(0.0))
-            t = dataclasses.replace(t, force=Table1D((0.0, t_end), (F0, F0 * (1.0 - float(p["loss"])))))
-        tools.append(t)
-    s = case.solver
-    model = FormingModel(ply, tools, gravity=case.process.gravity_mm_s2 if case.process.gravity else None,
-                         **model_options(s))
-    if model.gravity is not None:
-        model.gravity.value = np.asarray(case.process.gravity_mm_s2, float) * (1.0 + float(p["w_rel"]))
-    solver = FormingSolver(model, dict(s.petsc_options))
-    control = IncrementControl(t_end, s.initial_increment_s, s.min_increment_s, s.max_increment_s)
-    sim = Simulation(model, solver, control, output_dir=None, stroke_tool=case.process.stroke_tool, progress=False,
-                     per_ply=False)
+    tools = [dataclasses.replace(t, interface=law) for t in build_tools(case)]
+    sim = build_simulation(case, comm, blank=blank, tools=tools, write=False, progress=False, per_ply=False)
+    model, ply, msh = sim.model, blank, blank.mesh
     summary = sim.run()
     model.update_output_fields()
     sim.draw_in.update()

@@ -59,10 +59,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import drape_fenicsx.tooling  # noqa: F401  (registers the shape builders used below)
-from drape_fenicsx.tables import Table1D
+from drape_fenicsx.case.shapes import build_shape
 from drape_fenicsx.tooling.primitives import PeanutProfile
-from drape_fenicsx.tools import Tool, constant_speed_travel, shape_from_dict
+from drape_fenicsx.tools import Tool
 
 TOOL_NAMES = ("punch", "die", "holder")
 
@@ -202,7 +201,7 @@ class DoubleDomeGeometry:
 
     def shapes(self, stack_thickness_mm: float, die_top_z_mm: float | None = None) -> dict:
         """Shape objects built from ``shape_tables`` (one source for Python and case files)."""
-        return {k: shape_from_dict(v) for k, v in self.shape_tables(stack_thickness_mm, die_top_z_mm).items()}
+        return {k: build_shape(v) for k, v in self.shape_tables(stack_thickness_mm, die_top_z_mm).items()}
 
     # ------------------------------------------------------------------ tools
     @staticmethod
@@ -252,21 +251,14 @@ class DoubleDomeGeometry:
               stack_thickness_mm: float | None = None, friction=0.3, die_top_z_mm: float | None = None,
               holder_max_travel_mm: float = 20.0, penalty: float | None = None) -> list[Tool]:
         """``Tool`` objects equivalent to ``case_tables`` (same arguments; penalty in N/mm^3)."""
+        from drape_fenicsx.case.base import validate
+        from drape_fenicsx.case.schema import ToolSpec
+
         tools = []
         for spec in self.case_tables(stroke_mm, speed_mm_s, holder_force_N, stack_thickness_mm, friction,
                                      die_top_z_mm, holder_max_travel_mm):
-            m = spec["motion"]
-            shape = shape_from_dict(spec["shape"])
-            if m["control"] == "displacement":
-                tool = Tool(spec["name"], shape, tuple(m["direction"]), "displacement",
-                            travel=constant_speed_travel(m["speed_mm_s"], 0.0, m["travel_mm"]))
-            elif m["control"] == "force":
-                tool = Tool(spec["name"], shape, tuple(m["direction"]), "force",
-                            force=Table1D((0.0, 1e12), (m["force_N"], m["force_N"])),
-                            max_travel=m["max_travel_mm"])
-            else:
-                tool = Tool(spec["name"], shape)
-            tool.friction, tool.penalty = spec["friction"], penalty
+            tool = validate(ToolSpec, spec).build(stroke_mm=spec["motion"].get("travel_mm", 0.0))
+            tool.penalty = penalty
             tool.meta["geometry"] = self
             tools.append(tool)
         return tools
