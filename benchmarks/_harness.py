@@ -18,18 +18,16 @@ from pathlib import Path
 import numpy as np
 
 WORKER = r"""
-import json, sys, tomllib, time
+import json, sys, time
 t0 = time.perf_counter()
 import drape_fenicsx
 from mpi4py import MPI
-from drape_fenicsx.case import parse_case
-from drape_fenicsx.runner import build_simulation
-data = tomllib.loads(open(sys.argv[1]).read())
-data["mesh"]["element_size_mm"] = float(sys.argv[2])
-data["output"] = {"directory": sys.argv[3], "png": False, "vtx": False}
-case, materials = parse_case(data, sys.argv[1])
-sim = build_simulation(case, materials, MPI.COMM_WORLD, progress=False)
-sim.per_ply = False  # per-ply report/export are post-processing, not solver cost
+from drape_fenicsx.case import load_case
+from drape_fenicsx.case.build import build_simulation
+case = load_case(sys.argv[1]).updated({"mesh.element_size_mm": float(sys.argv[2]),
+                                       "output": {"directory": sys.argv[3], "png": False, "vtx": False}})
+# per_ply=False: the per-ply report and export are post-processing, not solver cost
+sim = build_simulation(case, MPI.COMM_WORLD, progress=False, per_ply=False)
 from drape_fenicsx.errors import ConvergenceError
 t1 = time.perf_counter()
 try:

@@ -29,7 +29,6 @@ import resource
 import sys
 import tempfile
 import time
-import tomllib
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -73,26 +72,24 @@ def main(argv=None):
     args = ap.parse_args(argv)
     comm = MPI.COMM_WORLD
 
-    from drape_fenicsx.case import parse_case
-    from drape_fenicsx.runner import build_simulation
+    from drape_fenicsx.case import load_case
+    from drape_fenicsx.case.build import build_simulation
 
-    data = tomllib.loads(Path(args.case).read_text())
-    data["mesh"]["element_size_mm"] = args.element
+    case = load_case(args.case)
+    changes = {"mesh.element_size_mm": args.element}
     if args.stroke is not None:
-        data["process"]["stroke_mm"] = args.stroke
-        st = next(t for t in data["tools"] if t["name"] == data["process"]["stroke_tool"])
-        if "travel_mm" in st.get("motion", {}):
-            st["motion"]["travel_mm"] = args.stroke
-    sv = data.setdefault("solver", {})
-    sv["max_increment_s"] = args.max_increment
-    sv["initial_increment_s"] = min(sv.get("initial_increment_s", 0.1), args.max_increment)
-    sv["min_increment_s"] = min(sv.get("min_increment_s", 1e-4), sv["initial_increment_s"])
+        changes["process.stroke_mm"] = args.stroke
+        if case.tool(case.process.stroke_tool).motion.travel_mm is not None:
+            changes[f"tools.{case.process.stroke_tool}.motion.travel_mm"] = args.stroke
+    initial = min(case.solver.initial_increment_s, args.max_increment)
+    changes.update({"solver.max_increment_s": args.max_increment, "solver.initial_increment_s": initial,
+                    "solver.min_increment_s": min(case.solver.min_increment_s, initial)})
     out = comm.bcast(tempfile.mkdtemp(prefix="drape_mem_") if comm.rank == 0 else None)
-    data["output"] = {"directory": out, "png": False, "vtx": not args.no_vtx, "every": 1}
+    changes["output"] = {"directory": out, "png": False, "vtx": not args.no_vtx, "every": 1}
     rss0 = rss_mb()
-    case, materials = parse_case(data, args.case)
+    case = case.updated(changes)
     t0 = time.perf_counter()
-    sim = build_simulation(case, materials, comm, progress=False)
+    sim = build_simulation(case, comm, progress=False)
     rss_built = rss_mb()
     samples = []
     record = sim.record

@@ -1,26 +1,40 @@
-# # Diaphragm (vacuum) forming of a UD 0/90 stack, with and without foam tooling (seed 001)
+# # Diaphragm (vacuum) forming of a UD 0/90 stack, with and without foam tooling
 #
-# Seed 001 preforms a tacky prepreg stack with a rubber membrane spanned in a frame: the
-# stack is laid on the membrane, the frame turns 180 degrees about its hinge onto the
-# table, and vacuum under the membrane presses membrane and stack onto the steel tool.
-# Wrinkles appear in the 0/90 stack; "foam" blocks placed beside the tool, which only guide
-# the membrane, suppress them (its Figs. 15/16 and 20/21).
-#
-# This demo simulates the last part of that process on a coarse model:
+# Diaphragm forming presses a tacky prepreg stack onto a mould with a rubber membrane under
+# vacuum. In the membrane-preforming report the stack is laid on a membrane spanned in a
+# frame, the frame turns 180 degrees about its hinge onto the table, and vacuum under the
+# membrane presses membrane and stack onto the steel tool. Wrinkles appear in the 0/90 stack;
+# "foam" blocks placed beside the tool, which only guide the membrane, suppress them (its
+# Figs. 15/16 and 20/21). This demo simulates the last part of that process on a coarse model:
 #
 # * the stack: two UD prepreg plies (0 under 90, 40 x 40 mm, `materials_ud.UDPrepreg` with
-#   Cross viscous shear and viscous bending) under an Ogden silicone membrane (seed 001
-#   Table 1, 1 mm) on an 80 x 80 mm frame, all layers of one `Laminate`; a tack law
-#   between the layers keeps the plies stuck to the membrane and to each other;
+#   Cross viscous shear and viscous bending) under an Ogden silicone membrane (1 mm, the
+#   silicone of the report's Table 1) on an 80 x 80 mm frame, all layers of one `Laminate`;
+#   a tack law between the layers keeps the plies stuck to the membrane and to each other;
 # * the frame: the membrane's outline nodes turn rigidly about the hinge (x = -40 mm, axis
-#   y) from 4 degrees to 0 in 0.5 s (seed 001 rotates the last 11-18 degrees in the
+#   y) from 4 degrees to 0 in 0.5 s (the report rotates the last 11-18 degrees in its
 #   simulation), the membrane pre-stretched 5 % in the frame;
-# * vacuum: the seed 001 Fig. 7 ramp, stretched over 0.5 s and scaled to 0.01 MPa (seed 001:
-#   stop once the membrane has closed the mould, full vacuum is not needed), on the
+# * vacuum: the ramp of the report's Fig. 7, stretched over 0.5 s and scaled to 0.01 MPa (the
+#   report stops once the membrane has closed the mould: full vacuum is not needed), on the
 #   membrane only;
 # * tooling: a spherical mould (R 60 mm, 8 mm high, base radius 30 mm) on the table, and
-#   optionally a foam ring around it (a torus, 34 mm major / 5 mm minor radius) that acts on the membrane
-#   layer only (`Tool(..., layers=(membrane,))`).
+#   optionally a foam ring around it (a torus, 34 mm major / 5 mm minor radius) that acts on
+#   the membrane layer only (`Tool(..., layers=(membrane,))`).
+#
+# ## What is solved
+#
+# The membrane's Ogden energy per unit reference area (thickness t, principal in-plane
+# stretches l1, l2, incompressible: l3 = 1/(l1 l2)), the frame as a prescribed rigid motion of
+# the outline and the vacuum as a follower pressure on the membrane cells:
+#
+# $$ W = t\sum_p \frac{\mu_p}{\alpha_p}\left(\lambda_1^{\alpha_p} + \lambda_2^{\alpha_p}
+#      + (\lambda_1\lambda_2)^{-\alpha_p} - 3\right), \qquad
+#    u_\text{frame}(t, X) = R(\theta(t))\,(S X - P) + P - X, \qquad
+#    R_p = p(t)\,(g_1\times g_2)\cdot v, $$
+#
+# with S the in-frame pre-stretch and P the hinge. Membrane, plies and tools interact by
+# penalty contact; the tack law limits the tension between layers to a strength and then
+# debonds.
 #
 # The two runs (without / with foam) are independent: on 2 ranks they run side by side
 # (`parameter_sweep` on sub-communicators).
@@ -59,7 +73,7 @@ H = float(sys.argv[1]) if len(sys.argv) > 1 else (10.0 if os.environ.get("DRAPE_
 out = Path("results") / "diaphragm_forming"
 T_PLY, T_MEM, P_MAX = 0.25, 1.0, 0.01
 TILT = 4.0  # deg, frame angle at the start
-RUBBER = ogden_preset("meunier_silicone", T_MEM)  # seed 001 Table 1
+RUBBER = ogden_preset("meunier_silicone", T_MEM)  # the silicone of the membrane-preforming report, Table 1
 # -
 
 # ## One run

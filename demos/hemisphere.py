@@ -6,6 +6,21 @@
 # It is the same case as `demos/hemisphere.toml` (run with `drape run`), written with the
 # Python API so that each ingredient is visible.
 #
+# ## What is solved
+#
+# The ply is a membrane with decoupled bending on its flat reference mesh; per increment
+# t_n -> t_{n+1} the displacement u (P1, 3 components) makes the incremental potential
+#
+# $$ \Pi(u) = \int_{\Omega_0} W(E) + \frac{c}{2\Delta t}|u - u_n|^2 - m_A g\cdot u
+#     \,\mathrm{d}A + E_\text{bend}(\kappa(u)) $$
+#
+# stationary together with the contact and friction of the tools: each tool is a signed
+# distance g(x - s(t) m) of the deformed position x, pressing with p = k_n <t/2 - g> along its
+# normal and rubbing with Coulomb friction mu p against the incremental slip. W is the woven
+# fabric's energy (fibre tension per family, in-plane shear tau(gamma)), E = (F^T F - I)/2 the
+# membrane strain, E_bend the nodal-curvature bending energy. The blank holder's travel s is an
+# unknown: it is solved so that the holder's contact force is 200 N.
+#
 # Run it in parallel with
 #
 # ```bash

@@ -1,25 +1,44 @@
 # # Interface physics on part level: infiltration state and temperature
 #
-# Seed 003 shows that the infiltration state of the ply-ply interface (dry, or wetted by
-# resin of 20 to 250 mPas) changes the relative slip between the plies of a formed part,
-# and seed 000 that the ply-ply friction of a thermoplastic stack depends on temperature.
-# This demo forms the same two-ply woven stack four times, changing only the ply-ply
-# interface law, and compares inter-ply slip, draw-in and punch force:
+# How much do the plies of a formed part slide over each other, and does it matter what is
+# between them? This demo forms the same two-ply woven stack four times over the hemisphere
+# tools of `demos/hemisphere.toml`, changing only the ply-ply interface law, and compares
+# inter-ply slip, draw-in and punch force. The wet-moulding paper shows that the infiltration
+# state of the interface (dry, or wetted by resin of 20 to 250 mPas) changes the relative
+# slip; the fibre-placement paper that the ply-ply friction of a thermoplastic stack depends
+# on temperature.
 #
 # | run | ply-ply interface |
 # |---|---|
-# | `dry` | seed 003 penalty + Cross-Coulomb law, preset "dry" |
+# | `dry` | penalty + Cross-Coulomb law of the wet-moulding paper, preset "dry" |
 # | `250 mPas` | the same law, preset "250 mPas" (fully wetted) |
-# | `160 C` | seed 000 Coulomb mu(T, v) table at a uniform 160 C |
+# | `160 C` | Coulomb mu(T, v) table of the fibre-placement paper at a uniform 160 C |
 # | `120 C` | the same table at 120 C (higher, rate-dependent friction) |
 #
-# **Approximation.** The issue asks for this on the double dome; our double-dome runs are
-# still far too slow at large stroke (see the issue notes), so the demo uses the
-# hemisphere tools of `demos/hemisphere.toml` with a 10 mm mesh and two 0.6 mm plies.
-# The mu(T, v) table of seed 000 is a documented placeholder (its figure's numbers are not
-# in the text), so the 160 C / 120 C difference shows the mechanism, not a measurement.
+# ## The interface laws
 #
-# Run: `mpirun -n 2 python demos/interface_states.py [element_size_mm]`.
+# A slave node of the upper ply at gap g above the lower ply's surface (normal n_m) slides by
+# s over the increment (tangential part of the relative motion). The Cross-Coulomb law has an
+# adhesive normal traction and a critical shear stress with a rate term,
+#
+# $$ p = -c_n g - d_n \dot g \;(g < 0), \qquad
+#    \tau_c = \mu\,\langle p\rangle + \eta(r)\,r, \qquad
+#    \eta(r) = \eta_\infty + \frac{\eta_0 - \eta_\infty}{1 + m\,r^{1-n}}, \quad r = |s|/\Delta t, $$
+#
+# the table law tau_c = mu(T, r) p interpolates measured friction coefficients over
+# temperature and slip rate. Either gives the traction p n_m - tau_c s/sqrt(|s|^2 + eps^2)
+# on the slave and its reaction on the master triangle (node-to-surface contact,
+# `drape_fenicsx.ply_contact`).
+#
+# The mu(T, v) table is a documented placeholder (the paper's figure's numbers are not in its
+# text), so the 160 C / 120 C difference shows the mechanism, not a measurement. The hemisphere
+# (10 mm mesh, two 0.6 mm plies) stands in for the double dome to keep the four runs short.
+#
+# ```bash
+# mpirun -n 2 python demos/interface_states.py [element_size_mm]
+# DRAPE_DEMO_QUICK=1 python demos/interface_states.py     # 20 mm mesh, 15 mm stroke (tests)
+# ```
+#
 # Units: mm, N, s, MPa, degrees Celsius.
 
 # +
@@ -59,9 +78,9 @@ if quick:
 variants = {
     "dry": {"ply_ply": {"law": "cross_coulomb", "preset": "dry"}},
     "250 mPas": {"ply_ply": {"law": "cross_coulomb", "preset": "250 mPas"}},
-    "160 C": {"ply_ply": {"law": "coulomb_table", "preset": "seed000_placeholder"},
+    "160 C": {"ply_ply": {"law": "coulomb_table", "preset": "fibre_placement_placeholder"},
               "temperature": {"kind": "uniform", "value_C": 160.0}},
-    "120 C": {"ply_ply": {"law": "coulomb_table", "preset": "seed000_placeholder"},
+    "120 C": {"ply_ply": {"law": "coulomb_table", "preset": "fibre_placement_placeholder"},
               "temperature": {"kind": "uniform", "value_C": 120.0}},
 }
 
@@ -93,8 +112,8 @@ for label, v in variants.items():
 
 # ## Report
 #
-# A markdown table and a bar chart of inter-ply slip and draw-in per variant
-# (seed 003 Fig. 5 style), in `results/interface_states/report.md`.
+# A markdown table and a bar chart of inter-ply slip and draw-in per variant (in the style of
+# Fig. 5 of the wet-moulding paper), in `results/interface_states/report.md`.
 
 if comm.rank == 0:
     import matplotlib

@@ -1,20 +1,34 @@
-# # Segmented stamps on a BD-NCF stack (seed 004)
+# # Segmented stamps on a BD-NCF stack
 #
-# Seed 004 forms a 16-layer NCF preform with eight independently moving stamps: the two
+# A stamp press forms a non-crimp-fabric preform into a hat channel with seven independently
+# moving stamps. The NCF paper does this on a 16-layer preform with eight stamps: the two
 # blank-holder stamps move first and fix the stack, three stamps then start together with
 # different displacement profiles (one of them a wedge), and the slanted stamps follow, so
 # that the stamps build a *continuous forming slope* that drives the material outwards
 # from the critical radius instead of trapping it (fewer wrinkles and shear bands, its
-# Fig. 6).
+# Fig. 6). This demo runs the same kind of sequence on a two-ply BD-NCF stack (0/90 under +-45).
 #
-# This demo runs the same kind of sequence on a two-ply BD-NCF stack (0/90 under +-45)
-# pressed into a hat channel by seven stamps. Everything is in the case file
-# `demos/segmented_stamps.toml` (run it with `drape run` as well); every stamp is an
-# ordinary tool with a `travel_table` (its profile in its own clock), a `start_s` (when it
-# starts) and its own `direction` (slanted stamps have a sideways component).
+# ## What is solved
+#
+# Each stamp k is a rigid box moved by d_k(t) = s_k(t) m_k along its own unit direction m_k
+# (slanted stamps have a sideways component), with the travel s_k(t) a profile in the stamp's
+# own clock, delayed by its `start_s` and held after its last point. The plies are
+# bidirectional NCF: per unit reference area, with the pseudo-invariants of the roving
+# directions a1, a2 and the stitch direction s of C = F^T F,
+#
+# $$ W = W_4(\sqrt{a_1\cdot C a_1}) + W_8(\sqrt{a_2\cdot C a_2}) + W_6(\gamma)
+#      + \tfrac12 K_s \langle \sqrt{s\cdot C s} - 1\rangle^2 + W_\text{lock}(\sqrt{\det C}) $$
+#
+# (roving tension, in-plane shear, tension-only stitching, and area locking once the fibre
+# volume fraction Vf0 A0/A reaches Vf_max), `drape_fenicsx.materials_ncf`. Contact with
+# the stamps and the die, and between the plies, is penalty contact with Coulomb friction.
+#
+# Everything is in the case file `demos/segmented_stamps.toml` (run it with `drape run` as
+# well); every stamp is an ordinary tool with a `travel_table`, a `start_s` and a `direction`.
 #
 # ```bash
 # mpirun -n 2 python demos/segmented_stamps.py
+# DRAPE_DEMO_QUICK=1 python demos/segmented_stamps.py     # 12 mm mesh, first half (tests)
 # ```
 #
 # Units: mm, N, s, MPa.
@@ -56,7 +70,7 @@ if comm.rank == 0:
 # ## Run
 #
 # The stack is a `Laminate` (each ply on its own fibre-aligned mesh) with ply-ply contact
-# and friction 0.2; the BD-NCF law has the stitch and the area-locking term of seed 004.
+# and friction 0.2; the BD-NCF law has the stitch and the area-locking term.
 
 summary = sim.run()
 

@@ -1,21 +1,31 @@
-# # Wrinkle control: zeta against the corner-spring stiffness (seed 001 sec. 6.2.3)
+# # Wrinkle control: the wrinkling parameter against the corner-spring stiffness
 #
-# Seed 001 presses a [0, 90] blank over a double-curved tool and tries three ways of pulling
-# the blank corners outwards to suppress wrinkles: a force at each corner (its Fig. 25),
-# springs attached to the corners (Fig. 26: free length 50 mm, no pretension, stiffness
-# swept; zeta falls with the stiffness and levels off) and blank holders on the corners
-# (Fig. 28). The measure is the wrinkling parameter zeta = (1/A) sum A_i K_i^E, the
-# area-weighted difference between the ply's and the tool's modified mean curvature
-# (`drape_fenicsx.postprocess.wrinkling`).
+# A woven blank pressed over a double-curved tool without a blank holder wrinkles in its
+# flange; pulling the blank corners outwards suppresses it. The membrane-preforming report
+# tries three ways (sec. 6.2): a force at each corner (its Fig. 25), springs attached to the
+# corners (Fig. 26: free length 50 mm, no pretension, stiffness swept; the wrinkling falls
+# with the stiffness and levels off) and blank holders on the corners (Fig. 28). This demo
+# repeats the spring sweep: a woven 0/90 blank (160 x 160 mm) formed by a hemispherical punch
+# (R 50 mm, stroke 35.5 mm, measured at 85 % of it as in the report) through a die opening
+# (R 55 mm), corner springs of stiffness k (N/mm) holding the corners.
 #
-# Here a woven 0/90 blank (160 x 160 mm) is formed by a hemispherical punch (R 50 mm, stroke
-# 35.5 mm, zeta taken at 85 % of it as in seed 001) through a die opening (R 55 mm)
-# *without* a blank holder, so the flange wrinkles; corner springs of stiffness k (N/mm) hold the corners. The sweep runs the
-# independent forming runs side by side on sub-communicators: on 2 ranks two runs at a time
+# ## What is measured and what is added
+#
+# The wrinkling parameter is the area-weighted difference between the ply's and the tool's
+# modified mean curvature over the triangles i of the ply (`drape_fenicsx.postprocess.wrinkling`),
+#
+# $$ \zeta = \frac{1}{A}\sum_i A_i\, K^E_i \quad [1/\text{mm}]. $$
+#
+# A corner spring from node x to its anchor a adds the energy (shared by the nodes within
+# 24 mm of the corner, so a single node is not torn out)
+#
+# $$ \Pi_k = \tfrac12 k\,(|x - a| - l_0)^2, \qquad l_0 = 50\ \text{mm}, $$
+#
+# a process add-on term of the model (`drape_fenicsx.processes.wrinkle_control`). The case is
+# `demos/hemisphere.toml` changed by typed overrides (a 160 mm blank on 8 mm elements, no blank
+# holder); the springs are passed to the builder. The sweep runs the independent forming runs
+# side by side on sub-communicators: on 2 ranks two runs at a time
 # (`drape_fenicsx.processes.sweep.parameter_sweep`), and plots zeta against k.
-#
-# The case is `demos/hemisphere.toml` changed by typed overrides (a 160 mm blank on 8 mm
-# elements, no blank holder); the springs are a process add-on passed to the builder.
 #
 # ```bash
 # mpirun -n 2 python demos/zeta_sweep.py            # k = 0, 5, 20, 50 N/mm
@@ -46,7 +56,7 @@ stiffness_values = [float(v) for v in sys.argv[1:]] or ([0.0, 50.0] if quick els
 out = Path("results") / "zeta_sweep"
 SIZE, H, STROKE, SPEED = 160.0, 16.0 if quick else 8.0, 35.5, 10.0
 CORNER_RADIUS = 24.0  # mm: the nodes a corner spring is attached to
-FORMED = 0.85  # zeta at 85 % of the stroke, as seed 001 sec. 6.2.1
+FORMED = 0.85  # zeta at 85 % of the stroke, as in the membrane-preforming report (sec. 6.2.1)
 hemisphere = load_case(Path(__file__).resolve().parent / "hemisphere.toml")
 case = hemisphere.updated({
     "mesh": {"size_x_mm": SIZE, "size_y_mm": SIZE, "element_size_mm": H},
@@ -60,10 +70,9 @@ case = hemisphere.updated({
 # ## One forming run
 #
 # The corner springs (`corner_springs`) act on the nodes within 24 mm of each blank corner
-# (the spring force shared by them: seed 001 stiffens its corner elements ten times for the
-# same reason, a single node would be torn out) and are anchored 50 mm further out along the
-# diagonal, in the blank plane: at the start they are at their free length, and the spring
-# force k (l - 50) grows as the corner is drawn in.
+# (the report stiffens its corner elements ten times for the same reason) and are anchored
+# 50 mm further out along the diagonal, in the blank plane: at the start they are at their
+# free length, and the spring force k (l - 50) grows as the corner is drawn in.
 
 
 def run_one(k, subcomm):

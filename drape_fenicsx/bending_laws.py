@@ -2,7 +2,7 @@
 
 Fabrics held together by a binder, a stitch or friction between the filaments bend stiffly at
 small curvature and soften once the bond yields or the filaments on the compressed side
-buckle (seed 000 section 3.3 measures a bending stiffness that depends on the overhang; the
+buckle (the fibre-placement paper section 3.3 measures a bending stiffness that depends on the overhang; the
 binder fabric of ``../shared/data/real/bending_moment_curvature_binder_fabric.csv`` softens
 beyond about 2.3 1/m). These laws give the moment per unit width of each fibre direction as
 a nonlinear function of the curvature along that direction:

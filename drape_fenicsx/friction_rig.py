@@ -1,7 +1,7 @@
-"""Virtual friction tests: the pull-through bench of seed 000 sec. 3 simulated with the
+"""Virtual friction tests: the pull-through bench of the fibre-placement paper sec. 3 simulated with the
 contact code of the forming model.
 
-Seed 000 (Fig. 1) measures friction on a bench where temperature, contact pressure,
+The fibre-placement paper (Fig. 1) measures friction on a bench where temperature, contact pressure,
 speed and fibre orientation are set independently:
 
 * tool-ply (sec. 3.1): one tow (12 mm wide) is pulled between two heated guides loaded by
@@ -61,8 +61,8 @@ class RigPoint:
     temperature_C: float
     normal_force_N: float
     pull_force_N: float
-    tau_MPa: float  # F_pull / (2 A), seed 000 eq. (2)
-    mu: float  # F_pull / (2 F_N), seed 000 eq. (1)
+    tau_MPa: float  # F_pull / (2 A), the fibre-placement paper eq. (2)
+    mu: float  # F_pull / (2 F_N), the fibre-placement paper eq. (1)
     tau_law_MPa: float
     rel_error: float
     contact_pressure_MPa: float  # measured: lower-plate normal force / A

@@ -75,7 +75,7 @@ class PlyKinematics:
     def transverse_green_lagrange(self, i: int = 0):
         """Green-Lagrange strain normal to fibre i: b.E.b with b perpendicular to a_i.
 
-        Seed 000 section 5.2 uses it as gap (+25 %) / compression (-10 %) indicator.
+        The fibre-placement paper section 5.2 uses it as gap (+25 %) / compression (-10 %) indicator.
         """
         b = self.transverse_direction(i)
         return ufl.dot(b, self.E * b)

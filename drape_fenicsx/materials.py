@@ -9,7 +9,7 @@ Membrane energies are per unit *reference* area (N/mm = mJ/mm^2):
   tau [N/mm] (torque per unit area, what picture-frame / bias-extension tests measure)
   given as an odd polynomial in gamma [rad] or as a table over gamma [deg]; optional
   locking stiffening tau_lock = k_lock (|gamma| - gamma_lock)^2 beyond gamma_lock;
-* a Newtonian viscosity in rate form (seed 000 section 4): eta/(2 dt) |E - E_n|^2
+* a Newtonian viscosity in rate form (the fibre-placement paper section 4): eta/(2 dt) |E - E_n|^2
   (incremental potential of the dissipation eta |dE/dt|^2 / 2), eta in N s/mm.
 
 Bending is decoupled (forms/bending.py): W_b = 1/2 kappa . D . kappa per unit area with

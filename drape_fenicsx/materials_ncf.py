@@ -1,12 +1,12 @@
-"""Non-crimp fabrics (NCF): hyperelastic pseudo-invariant membranes with area locking (seed 004).
+"""Non-crimp fabrics (NCF): hyperelastic pseudo-invariant membranes with area locking (the NCF paper).
 
-Seed 004 uses the hyperelastic NCF model of Schäfer et al. ([17] there: UD-NCF; [18, 19]:
+The NCF paper uses the hyperelastic NCF model of Schäfer et al. ([17] there: UD-NCF; [18, 19]:
 transfer to bidirectional NCF), W_tot = sum_i W_i(I_i) with directional pseudo-invariants
-I_i and S = 2 dW/dC. The seed names the deformation mode of each invariant (I4 fibre
+I_i and S = 2 dW/dC. The NCF paper names the deformation mode of each invariant (I4 fibre
 tension, I6 shear, I8 transverse / stitching tension, I11 compression perpendicular to the
 rovings) but not their formulas, and the paper is not available here: the exact
 definitions below are ours, chosen so that each invariant measures exactly its mode and
-they keep the seed's labels. Everything is per unit reference area (N/mm); C = F^T F is
+they keep the paper's labels. Everything is per unit reference area (N/mm); C = F^T F is
 the 2x2 metric of ``PlyKinematics``; a (a1, a2) are reference unit roving directions and
 b = a rotated by +90 deg in the reference plane.
 
@@ -26,14 +26,14 @@ UD-NCF (one roving family a; the stitching crosses the rovings along b):
     W8  = 1/2 K8 g(I11) <sqrt(I8) - 1>^2,  g = exp(-beta <1 - sqrt(I11)>^2)
     W11 = 1/2 K11 <1 - sqrt(I11)>^2 + 1/2 K11t <sqrt(I11) - 1>^2
 
-  W8 is the coupling the seed describes: the stitching limits shear through its tension,
+  W8 is the coupling the paper describes: the stitching limits shear through its tension,
   but where the rovings are compressed side by side they slip under the stitch, so its
   effective stiffness drops (g < 1). <x> = max(x, 0); every term is C1. Tension-only
   terms take their tension branch at x = 0 (as ``FibreTension`` does), so a UD-NCF at rest
   has the stitch stiffness across the rovings and its tangent is not singular.
 
 BD-NCF (two roving families a1, a2; stitching along s = cos(phi) a1 + sin(phi) b1 in the
-reference, phi = ``stitch_angle_deg``; roving slippage neglected, seed 004 eq. 3):
+reference, phi = ``stitch_angle_deg``; roving slippage neglected, the NCF paper eq. 3):
 
     I4 = a1.C.a1, I8 = a2.C.a2     squared stretches of the two roving families (for a BD
                                    fabric the direction "transverse" to roving 1 is carried
@@ -47,10 +47,10 @@ reference, phi = ``stitch_angle_deg``; roving slippage neglected, seed 004 eq. 3
   The stitch carries tension only, so shear that lengthens the stitch is stiffer than shear
   that shortens it: the stitching-induced shear asymmetry of a +-45 NCF stitched along
   0 deg (phi = -45 deg from the +45 roving), and none for 0/90 stitched along a roving
-  (seed 004 Fig. 2). An explicit asymmetric shear law (``shear_negative`` for gamma < 0)
+  (the NCF paper Fig. 2). An explicit asymmetric shear law (``shear_negative`` for gamma < 0)
   is available for fits of the off-axis tension tests.
 
-Area locking (seed 004, "area-locking function"): a 2D ply keeps its thickness, so the
+Area locking (the NCF paper, "area-locking function"): a 2D ply keeps its thickness, so the
 fibre volume fraction is Vf = Vf0 A0/A and the physical minimum area is
 A_min/A0 = J_min = Vf0/Vf_max = 0.6/0.907 = 0.6615 (J = A/A0 = sqrt(det C)). Below it a smooth
 step switches on a locking stiffness E_loc (N/mm) on J:
@@ -58,13 +58,13 @@ step switches on a locking stiffness E_loc (N/mm) on J:
     x = (J_on - J)/delta,  d2W_lock/dJ2 = E_loc S(x),  S = 0 (x<=0), 3x^2 - 2x^3 (0<x<1), 1 (x>=1)
     W_lock = E_loc delta^2 Phi(x),  Phi = x^4/4 - x^5/10 on [0, 1], then 3/20 + (x-1)/2 + (x-1)^2/2
 
-with J_on = J_min by default (inactive above A_min, as asked in issue 5) and delta the
+with J_on = J_min by default (inactive above A_min) and delta the
 width of the step (full stiffness at J_on - delta). W_lock is C2 (energy, locking stress
-and locking stiffness continuous). Seed 004 words the range as "A >= A_min and A < A0";
+and locking stiffness continuous). The NCF paper words the range as "A >= A_min and A < A0";
 setting ``onset`` = 1 and ``transition`` = 1 - J_min gives that reading (the step then runs
 from A0 down to A_min).
 
-All default parameters are placeholders for calibration (seed 004 normalises its curves
+All default parameters are placeholders for calibration (the NCF paper normalises its curves
 and gives no values): roving stiffness 1e4 N/mm, shear tau = 0.02 g + 0.05 g^3 N/mm,
 K8 = 0.5 N/mm, beta = 100, K11 = 0.5 N/mm, K_s = 1 N/mm, E_loc = 5 N/mm, delta = 0.02.
 """

@@ -1,4 +1,4 @@
-"""Incompressible rubber membranes (diaphragms of vacuum / diaphragm forming, seed 001).
+"""Incompressible rubber membranes (diaphragms of vacuum / diaphragm forming, the membrane-preforming report).
 
 A diaphragm is a thin rubber sheet of reference thickness t0 (mm). Its mid-surface is a 2D
 surface in 3D: the in-plane metric is the 2x2 right Cauchy-Green tensor C = F^T F of
@@ -23,7 +23,7 @@ Laws (W_3D):
 * Mooney-Rivlin      W = C10 (I1 - 3) + C01 (I2 - 3)                 (mu = 2 (C10 + C01))
 * Ogden (N terms)    W = sum_p mu_p/alpha_p (l1^a_p + l2^a_p + l3^a_p - 3), mu = 1/2 sum mu_p a_p
 
-  with the seed 001 / Meunier et al. convention mu_p/alpha_p. The in-plane principal
+  with the membrane-preforming report / Meunier et al. convention mu_p/alpha_p. The in-plane principal
   stretches are l_{1,2}^2 = eigenvalues of the 2x2 C in closed form,
 
       c_{1,2} = tr C/2 +- r,     r = sqrt((C11 - C22)^2/4 + C12^2 + eps^2),
@@ -41,11 +41,11 @@ cross-section t0 w0; the Cauchy stress is sigma = lambda P):
 * Mooney-Rivlin P = 2 (C10 + C01/lambda) (lambda - lambda^-2)
 * Ogden         P = sum_p mu_p (lambda^(a_p - 1) - lambda^(-a_p/2 - 1))
 
-Seed 001 section 3.2.1 writes sigma = sum_p (mu_p lambda^a_p - mu_p lambda^(-a_p/2)); that
+The membrane-preforming report section 3.2.1 writes sigma = sum_p (mu_p lambda^a_p - mu_p lambda^(-a_p/2)); that
 is the *Cauchy* (true) stress, correct for the mu_p/alpha_p convention, not the
 engineering stress it is then plotted as; the engineering (nominal) stress is that divided
 by lambda. Its initial slope is E0 = 3 mu0 = 3/2 sum mu_p a_p = 1.007 MPa for Table 1, not the
-0.5 MPa the seed reads off its figure (so the "x 20" stabilised variant starts at ~20 MPa,
+0.5 MPa the report reads off its figure (so the "x 20" stabilised variant starts at ~20 MPa,
 not 10 MPa).
 
 ``ConstantTensionMembrane`` (W = T sqrt(det C), an isotropic membrane tension T in N/mm
@@ -53,7 +53,7 @@ independent of the stretch: a soap film / prestressed form-finding membrane) is 
 limit of a strongly prestretched diaphragm; under pressure its exact equilibrium shape is
 a spherical cap, R = 2 T / p, which is what the pressure test verifies.
 
-Damping: seed 001 section 3.3.2 stabilises the vacuum loading with nodal and strain-rate
+Damping: the membrane-preforming report section 3.3.2 stabilises the vacuum loading with nodal and strain-rate
 damping. Nodal damping is the model's ``damping``; ``viscosity`` (N s/mm) here is the
 Newtonian rate-form viscosity the model already applies to every material
 (eta/(2 dt) |E - E_n|^2, forms/membrane.py).
@@ -70,9 +70,9 @@ import ufl
 __all__ = ["NeoHookeanMembrane", "MooneyRivlinMembrane", "OgdenMembrane", "ConstantTensionMembrane",
            "OGDEN_MEUNIER_SILICONE", "OGDEN_PRESETS", "ogden_preset", "plane_stress_invariants"]
 
-# Seed 001 Table 1 (Meunier et al., unfilled silicone rubber): (mu_p [MPa], alpha_p)
+# The membrane-preforming report Table 1 (Meunier et al., unfilled silicone rubber): (mu_p [MPa], alpha_p)
 OGDEN_MEUNIER_SILICONE = ((0.46, 1.4), (0.00027, 10.0), (-0.0074, -3.3))
-# Seed 001 section 3.2.2: the report multiplied every mu_p by 20 for stability in Pam-Form.
+# The membrane-preforming report section 3.2.2: the report multiplied every mu_p by 20 for stability in Pam-Form.
 OGDEN_PRESETS = {
     "meunier_silicone": (OGDEN_MEUNIER_SILICONE, 1.0),
     "meunier_silicone_x20": (OGDEN_MEUNIER_SILICONE, 20.0),
@@ -115,9 +115,9 @@ class NeoHookeanMembrane:
 class MooneyRivlinMembrane:
     """Incompressible Mooney-Rivlin membrane: W = t0 [C10 (I1 - 3) + C01 (I2 - 3)].
 
-    AniForm (seed 001 section 4.2) writes the Cauchy stress as
+    AniForm (the membrane-preforming report section 4.2) writes the Cauchy stress as
     (C10 (B - I) + C01 (B^-1 - I))/J; the usual strain-energy form here gives
-    sigma = 2 C10 B - 2 C01 B^-1 - p I, i.e. the seed's constants are 2x (and C01 of
+    sigma = 2 C10 B - 2 C01 B^-1 - p I, i.e. the report's constants are 2x (and C01 of
     opposite sign to) these if that expression is taken literally: convert when copying
     fitted AniForm values.
     """
@@ -149,7 +149,7 @@ class OgdenMembrane:
     """Incompressible Ogden membrane, W = t0 sum_p mu_p/alpha_p (l1^a + l2^a + l3^a - 3).
 
     terms: ((mu_p [MPa], alpha_p), ...). Use ``ogden_preset("meunier_silicone", t0)`` for
-    seed 001 Table 1, or ``"meunier_silicone_x20"`` for the report's stabilised variant.
+    the membrane-preforming report Table 1, or ``"meunier_silicone_x20"`` for the report's stabilised variant.
     """
 
     terms: tuple[tuple[float, float], ...]

@@ -1,4 +1,5 @@
-"""UD prepreg / tape: one fibre family, viscous shear and viscous bending (seeds 000 §4, 001 §3.4).
+"""UD prepreg / tape: one fibre family, viscous shear and viscous bending (the fibre-placement
+paper §4, the membrane-preforming report §3.4).
 
 Kinematics of one fibre family (reference unit direction a, in-plane perpendicular b =
 a rotated by +90 deg, C = F^T F the 2x2 metric of ``PlyKinematics``):
@@ -15,16 +16,16 @@ Membrane energy per reference area (N/mm):
 
 * W_f: very stiff fibre tension (``FibreTension``: 1/2 K_f (lambda_f - 1)^2, reduced
   stiffness c_f K_f in compression), K_f = E_1 t;
-* K_t = E_2 t: low transverse stiffness (tows are not connected, seed 000 §4); it acts on
+* K_t = E_2 t: low transverse stiffness (tows are not connected, the fibre-placement paper §4); it acts on
   the fibre spacing lambda_t, so shear along the fibres is carried by W_s alone;
 * W_s: elastic in-plane shear resultant tau_e(gamma) (``ShearLaw``).
 
-Viscous in-plane shear (seed 001 §3.4.1: elastic + Cross-Carreau viscous fit of torsion-
+Viscous in-plane shear (the membrane-preforming report §3.4.1: elastic + Cross-Carreau viscous fit of torsion-
 bar tests) with the backward-Euler rate over the increment
 
     gdot = (gamma - gamma_n) / dt,       tau_v = eta(|gdot|) gdot     (N/mm)
 
-    Cross (seed 000 eq. 6):  eta = eta_inf + (eta_0 - eta_inf) / (1 + (C |gdot|)^(1-n))
+    Cross (the fibre-placement paper eq. 6):  eta = eta_inf + (eta_0 - eta_inf) / (1 + (C |gdot|)^(1-n))
     Carreau:                 eta = eta_inf + (eta_0 - eta_inf) (1 + (C |gdot|)^2)^((n-1)/2)
 
 with eta in N s/mm (the 3D viscosity in MPa s times the ply thickness) and
@@ -38,7 +39,7 @@ access to the previous state or dt, so the term is supplied by ``rate_residual(k
 kin_prev, dt, v)``, which ``FormingModel`` adds to its residual (and Jacobian) itself
 (see that function for the one-line hook FormingModel could call itself).
 
-Viscous bending (seed 001 §3.4.2: constant bending viscosity): ``ViscousBending`` adds to
+Viscous bending (the membrane-preforming report §3.4.2: constant bending viscosity): ``ViscousBending`` adds to
 the orthotropic W_b = 1/2 kappa.D.kappa the incremental potential
 
     eta_b / (2 dt) |kappa - kappa_n|^2,    |k|^2 = k_xx^2 + k_yy^2 + 2 k_xy^2 (tensor norm),
@@ -47,8 +48,8 @@ so the nodal moment is m = D kappa + eta_b (kappa - kappa_n)/dt (eta_b in N mm s
 its tangent D + eta_b/dt depends on dt (``is_linear = False``: the bending operator
 rebuilds it every Newton iteration).
 
-Default values are placeholders for calibration (seed 001 fitted its parameters but does
-not print them): K_f = 2e4 N/mm (E_1 = 100 GPa, the value seed 001 §3.2.3 quotes, times
+Default values are placeholders for calibration (the membrane-preforming report fitted its parameters but does
+not print them): K_f = 2e4 N/mm (E_1 = 100 GPa, the value the membrane-preforming report §3.2.3 quotes, times
 t = 0.2 mm), K_t = 2 N/mm, tau_e = 0.05 gamma N/mm, Cross eta_0 = 0.01 N s/mm
 (5e4 Pa s x 0.2 mm, the order of a prepreg resin / thermoplastic melt), C = 1 s, n = 0.3,
 D = 2 N mm along / 0.02 N mm across the fibres, eta_b = 1 N mm s.
@@ -90,7 +91,7 @@ class CrossCarreauViscosity:
     time_constant: float = 1.0  # C, s
     n: float = 0.3  # power-law index (n = 1: Newtonian)
     eta_inf: float = 0.0  # N s/mm, infinite-rate plateau
-    law: str = "cross"  # "cross" (seed 000 eq. 6) or "carreau"
+    law: str = "cross"  # "cross" (the fibre-placement paper eq. 6) or "carreau"
     rate_regularisation: float = 1e-9  # 1/s
 
     def __post_init__(self):
@@ -154,7 +155,7 @@ class UDPrepreg:
     shear: ShearLaw = field(default_factory=lambda: ShearLaw((0.05,)))
     shear_viscosity: CrossCarreauViscosity | None = field(
         default_factory=lambda: CrossCarreauViscosity(0.01, 1.0, 0.3))
-    viscosity: float = 0.0  # N s/mm, Newtonian on E (the model's rate potential, seed 000 §4)
+    viscosity: float = 0.0  # N s/mm, Newtonian on E (the model's rate potential, the fibre-placement paper §4)
     bending: OrthotropicBending | None = field(
         default_factory=lambda: ViscousBending(2.0, 0.02, viscosity=1.0))
     name: str = "ud"

@@ -1,8 +1,8 @@
-"""Slip rates of a run against the rates an interface law was fitted on (seed 003 Fig. 4b).
+"""Slip rates of a run against the rates an interface law was fitted on (the wet-moulding paper Fig. 4b).
 
 Rate-dependent laws (Cross viscosity, Hersey number, mu(T, v) tables) are fitted on a
-test-bench range of slip rates - seed 003: 100-700 mm/min; outside it they extrapolate.
-Seed 003 therefore compares the tangential velocities occurring during forming with the
+test-bench range of slip rates - the wet-moulding paper: 100-700 mm/min; outside it they extrapolate.
+The wet-moulding paper therefore compares the tangential velocities occurring during forming with the
 parametrised range. ``SlipRateMonitor`` does this for every tool of a ``FormingModel``:
 after each accepted increment it evaluates the nodal slip rate the law saw,
 

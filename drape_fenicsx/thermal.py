@@ -11,11 +11,11 @@ building the ``FormingModel`` (the forms capture the object):
     heat = Preheat(ply.mesh, layers=7, layer_thickness_mm=0.31); heat.run(phases, dt_s=0.5)
     set_temperature(ply, heat.layer(3))                          # a ply of the stack
 
-As in seed 002 ("the forming process is fast enough to consider the temperature field
+As in the thermoforming paper ("the forming process is fast enough to consider the temperature field
 constant in a given point during forming"), the field is held fixed during forming and
 moves with the material (it lives on the reference mesh).
 
-Preheating (seed 002 sec. 4: "conduction and convection effects", 320-375 C across a
+Preheating (the thermoforming paper sec. 4: "conduction and convection effects", 320-375 C across a
 7-ply carbon/PEEK stack, gradients through the thickness and from the centre to the edges):
 ``Preheat`` solves transient conduction in a stack of n layers on the 2D reference mesh.
 Each layer i (thickness t_i) carries its own P1 temperature T_i(x, y, t):
@@ -383,9 +383,9 @@ class Preheat:
         return self.T
 
 
-def seed002_like_phases(half_size_mm: float, heating_s: float = 90.0, transfer_s: float = 8.0,
+def ir_heating_and_transfer_phases(half_size_mm: float, heating_s: float = 90.0, transfer_s: float = 8.0,
                         peak_flux_W_m2: float = 1.0e4, flux_drop: float = 0.1, centre=(0.0, 0.0)):
-    """An illustrative preheating of a carbon/PEEK stack (seed 002 sec. 4 gives no inputs).
+    """An illustrative preheating of a carbon/PEEK stack (the thermoforming paper sec. 4 gives no inputs).
 
     IR heating from both sides with an emitter profile q = q0 (1 - drop * s^2) (s: normalised
     distance to the centre, 1 on the edge, as ``centre_to_edge``), free convection (10

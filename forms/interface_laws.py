@@ -1,4 +1,4 @@
-"""Interface laws for tool-ply and ply-ply contact, from the seeds (installed as
+"""Interface laws for tool-ply and ply-ply contact, from the forming literature (installed as
 ``drape_fenicsx.forms.interface_laws``).
 
 Every law is a separate, interchangeable object for ``Tool(..., interface=law)``; the
@@ -26,20 +26,20 @@ they are evaluated locally, pointwise from the ply temperature field. Tables are
 at their end values outside their range (never extrapolated: an extrapolated friction
 could turn negative).
 
-Laws (the sources are the seed papers in ``shared/seeds``):
+Laws (sources: the fibre-placement, thermoforming and wet-moulding papers; titles in DEVELOPING.md):
 
-1. ``TableCoulomb`` - tool-ply Coulomb with mu(T, v) (seed 000 sec. 3.1, eq. 1, Fig. 2).
+1. ``TableCoulomb`` - tool-ply Coulomb with mu(T, v) (the fibre-placement paper sec. 3.1, eq. 1, Fig. 2).
 2. ``PenaltyCoulomb``, ``PenaltyPolymer`` and their combination ``PenaltyCoulombPolymer``
-   - ply-ply binder friction (seed 000 eqs. 3-6, pressure split as in sec. 4).
-3. ``HerseyLubricated`` - lubricated (Hersey number) friction (seed 002 eqs. 10-11).
+   - ply-ply binder friction (the fibre-placement paper eqs. 3-6, pressure split as in sec. 4).
+3. ``HerseyLubricated`` - lubricated (Hersey number) friction (the thermoforming paper eqs. 10-11).
 4. ``CrossCoulombAdhesion`` - normal law with adhesion and damping, penalty-regularised
-   stick/slip with critical stress mu p + viscous Cross term (seed 003 eqs. 1-3, Table 1).
+   stick/slip with critical stress mu p + viscous Cross term (the wet-moulding paper eqs. 1-3, Table 1).
 5. ``OrientationDependent`` - critical stress scaled by a function of the relative fibre
-   angle across the interface (30 % less at +-45, seed 003).
-6. ``Tack`` - adhesion/tack: tension up to a strength, then debonding (seed 000 sec. 4
-   mentions a binder adhesion model; seed 003 eq. 1 is the other adhesive normal law).
+   angle across the interface (30 % less at +-45, the wet-moulding paper).
+6. ``Tack`` - adhesion/tack: tension up to a strength, then debonding (the fibre-placement paper sec. 4
+   mentions a binder adhesion model; the wet-moulding paper eq. 1 is the other adhesive normal law).
 
-Numbers that the seeds give only in figures are not in the text: those presets are
+Numbers that the papers give only in figures are not in the text: those presets are
 named ``*_placeholder`` and documented as such.
 """
 
@@ -97,7 +97,7 @@ def _lerp_ufl(xs, ys, s):
 class InterfaceLaw:
     """Common interface of the laws (see the module docstring).
 
-    Class attributes: ``name`` (registry key), ``source`` (seed and equations),
+    Class attributes: ``name`` (registry key), ``source`` (paper and equations),
     ``PRESETS`` (named parameter sets). Instance attributes: ``fitted_rate_range`` (mm/s)
     and ``fitted_pressure_range`` (MPa): the ranges the parameters were fitted on, or None;
     ``contact_range_mm``: the gap below which the interface counts as in contact (0 for
@@ -146,16 +146,16 @@ def _preset_key(name: str) -> str:
 # ----------------------------------------------------------------------------- 1. tool-ply Coulomb mu(T, v)
 @dataclass(frozen=True)
 class TableCoulomb(InterfaceLaw):
-    """Coulomb friction with a tabulated coefficient mu(T, v) (seed 000 sec. 3.1).
+    """Coulomb friction with a tabulated coefficient mu(T, v) (the fibre-placement paper sec. 3.1).
 
     tau = scale * mu(T, v) * p.
 
-    The bench of seed 000 pulls one tow between two heated guides loaded by weights and
+    The bench of the fibre-placement paper pulls one tow between two heated guides loaded by weights and
     evaluates eq. (1) mu(T, v) = F_pull / (2 F_normal) (friction on both faces). Fig. 2(b)
     shows mu nearly independent of v and p at 160 C and higher, rate-dependent values at
     lower temperature; its numbers are not in the text. mu is interpolated bilinearly in
     (T, log10 v) - rate effects in friction are close to logarithmic - and held at the
-    table's edges outside it. ``scale`` applies calibrations of seed 000: x 0.8 after the
+    table's edges outside it. ``scale`` applies calibrations of the fibre-placement paper: x 0.8 after the
     double-dome comparison (sec. 5.2), or x 0.5 when the blank-holder force is doubled
     for the split ply-ply model (sec. 4).
 
@@ -172,11 +172,11 @@ class TableCoulomb(InterfaceLaw):
     scale: float = 1.0
 
     name = "coulomb_table"
-    source = "seed 000 sec. 3.1, eq. (1), Fig. 2(b)"
-    # Fig. 2(b) numbers are not in the seed text: this table is a documented placeholder
+    source = "the fibre-placement paper sec. 3.1, eq. (1), Fig. 2(b)"
+    # Fig. 2(b) numbers are not in the paper's text: this table is a documented placeholder
     # with the reported trends (flat at 160 C; higher and rate-dependent at 120-140 C).
-    PRESETS = {"seed000_placeholder": {},
-               "seed000_placeholder_calibrated": {"scale": 0.8}}
+    PRESETS = {"fibre_placement_placeholder": {},
+               "fibre_placement_placeholder_calibrated": {"scale": 0.8}}
 
     def __post_init__(self):
         T, v = np.asarray(self.temperatures_C, float), np.asarray(self.speeds_mm_s, float)
@@ -228,7 +228,7 @@ class TableCoulomb(InterfaceLaw):
 # ----------------------------------------------------------------------------- 2. ply-ply binder friction
 @dataclass(frozen=True)
 class PenaltyCoulomb(InterfaceLaw):
-    """Penalty contact with Coulomb friction, seed 000 eq. (3): tau = mu E_p delta = mu p.
+    """Penalty contact with Coulomb friction, the fibre-placement paper eq. (3): tau = mu E_p delta = mu p.
 
     E_p delta is the penalty contact pressure p (the model's normal law). mu: number or
     table over temperature.
@@ -237,8 +237,8 @@ class PenaltyCoulomb(InterfaceLaw):
     mu: object = 0.2
 
     name = "penalty_coulomb"
-    source = "seed 000 eq. (3)"
-    PRESETS = {"seed000_placeholder": {"mu": 0.2}}
+    source = "the fibre-placement paper eq. (3)"
+    PRESETS = {"fibre_placement_placeholder": {"mu": 0.2}}
 
     def is_active(self) -> bool:
         return _is_table(self.mu) or float(self.mu) > 0
@@ -252,7 +252,7 @@ class PenaltyCoulomb(InterfaceLaw):
 
 @dataclass(frozen=True)
 class PenaltyPolymer(InterfaceLaw):
-    """Penalty contact with polymer (hydrodynamic) friction, seed 000 eqs. (4)-(6).
+    """Penalty contact with polymer (hydrodynamic) friction, the fibre-placement paper eqs. (4)-(6).
 
         tau = tau_p + tau_0 + a (p + p_0)^b * gamma_dot * eta_c        (4)
         gamma_dot = v / h                                             (5)
@@ -268,7 +268,7 @@ class PenaltyPolymer(InterfaceLaw):
     The equivalent shear rate gamma_dot_q of eq. (6) is the film shear rate v/h of eq. (5).
     The stress acts only in contact (g_eff < 0): tau_0 and the p_0 term would otherwise
     drag on nodes that do not touch. tau_0, a, eta_0 may be tables over temperature.
-    Seed 000 fits this law to Fig. 3 without listing the values: the preset is a
+    The fibre-placement paper fits this law to Fig. 3 without listing the values: the preset is a
     placeholder of the right order (binder melt ~50 Pa s, film 20 um, kPa stresses).
     """
 
@@ -282,8 +282,8 @@ class PenaltyPolymer(InterfaceLaw):
     n: float = 0.4
 
     name = "penalty_polymer"
-    source = "seed 000 eqs. (4)-(6)"
-    PRESETS = {"seed000_placeholder": {}}
+    source = "the fibre-placement paper eqs. (4)-(6)"
+    PRESETS = {"fibre_placement_placeholder": {}}
 
     def __post_init__(self):
         if self.h <= 0:
@@ -313,13 +313,13 @@ class PenaltyPolymer(InterfaceLaw):
 
 @dataclass(frozen=True)
 class PenaltyCoulombPolymer(InterfaceLaw):
-    """Ply-ply binder interface of seed 000 sec. 4: penalty-Coulomb + penalty-polymer.
+    """Ply-ply binder interface of the fibre-placement paper sec. 4: penalty-Coulomb + penalty-polymer.
 
         tau = tau_coulomb(w_c p) + tau_polymer(w_p p)
 
     "The interface model consists of two penalty contacts and therefore, the applied
     normal pressure is split equally between both friction models": the default shares
-    are w_c = w_p = 1/2. Seed 000 then doubled the blank-holder force (and halved the
+    are w_c = w_p = 1/2. The fibre-placement paper then doubled the blank-holder force (and halved the
     tool-ply mu) so that each sub-model saw the measured pressure; parameters fitted that
     way belong with shares (1, 1) here, where a single contact carries the real pressure.
     """
@@ -329,9 +329,9 @@ class PenaltyCoulombPolymer(InterfaceLaw):
     shares: tuple = (0.5, 0.5)
 
     name = "ply_ply_binder"
-    source = "seed 000 eqs. (3)-(6), sec. 4 (pressure split)"
-    PRESETS = {"seed000_placeholder": {},
-               "seed000_placeholder_full_pressure": {"shares": (1.0, 1.0)}}
+    source = "the fibre-placement paper eqs. (3)-(6), sec. 4 (pressure split)"
+    PRESETS = {"fibre_placement_placeholder": {},
+               "fibre_placement_placeholder_full_pressure": {"shares": (1.0, 1.0)}}
 
     def __post_init__(self):
         if len(self.shares) != 2 or min(self.shares) < 0:
@@ -351,9 +351,9 @@ class PenaltyCoulombPolymer(InterfaceLaw):
 # ----------------------------------------------------------------------------- 3. Hersey lubricated friction
 @dataclass(frozen=True)
 class HerseyLubricated(InterfaceLaw):
-    """Lubricated (hydrodynamic) friction with the Hersey number, seed 002 eqs. (10)-(11).
+    """Lubricated (hydrodynamic) friction with the Hersey number, the thermoforming paper eqs. (10)-(11).
 
-    Seed 002 (force form, per slave node / pull-out specimen):
+    The thermoforming paper (force form, per slave node / pull-out specimen):
 
         mu_eff = C1 H_e + C2,   H_e = eta V / F_N                       (10)
         F_T = -(C1 eta |V| + C2 F_N) V/|V|                             (11)
@@ -367,11 +367,11 @@ class HerseyLubricated(InterfaceLaw):
     which reproduces eqs. (10)-(11) exactly on the test specimen and does not depend on
     the mesh (a nodal form with the tributary area of each node would). C1/A_test (1/mm)
     is the inverse of an effective film thickness. The resin viscosity is linear in
-    temperature over the process range (seed 002):
+    temperature over the process range (the thermoforming paper):
 
         eta(T) = max(eta_ref + deta_dT (T - T_ref), eta_min)
 
-    The viscous term acts only in contact (g_eff < 0). Seed 002 gives no values: the
+    The viscous term acts only in contact (g_eff < 0). The thermoforming paper gives no values: the
     preset is a placeholder for carbon/PEEK at 320-375 C (eta ~ 350-700 Pa s).
     """
 
@@ -384,8 +384,8 @@ class HerseyLubricated(InterfaceLaw):
     eta_min_MPa_s: float = 1.0e-6
 
     name = "hersey"
-    source = "seed 002 eqs. (10)-(11)"
-    PRESETS = {"seed002_peek_placeholder": {}}
+    source = "the thermoforming paper eqs. (10)-(11)"
+    PRESETS = {"thermoforming_peek_placeholder": {}}
 
     def __post_init__(self):
         if self.C1_mm2 < 0 or self.C2 < 0 or self.test_area_mm2 <= 0 or self.eta_min_MPa_s <= 0:
@@ -410,23 +410,23 @@ class HerseyLubricated(InterfaceLaw):
                 + self.C2 * np.asarray(pressure, float))
 
     def mu_eff(self, normal_force_N, speed_mm_s, temperature=20.0):
-        """Seed 002 eq. (10) on the test specimen: mu_eff = C1 eta V / F_N + C2."""
+        """The thermoforming paper eq. (10) on the test specimen: mu_eff = C1 eta V / F_N + C2."""
         return self.C1_mm2 * self.eta_np(temperature) * speed_mm_s / normal_force_N + self.C2
 
 
-# ----------------------------------------------------------------------------- 4. seed 003 contact model
-# seed 003 test: sled of 718 g or 1218 g on 3600 mm^2; 100, 350, 700 mm/min
+# ----------------------------------------------------------------------------- 4. the wet-moulding paper contact model
+# the wet-moulding paper test: sled of 718 g or 1218 g on 3600 mm^2; 100, 350, 700 mm/min
 _G = 9.81e-3  # weight of one gram under standard gravity, N
-_SEED003_PRESSURES = (718 * _G / 3600.0, 1218 * _G / 3600.0)
-_SEED003_RATES = (100.0 / 60.0, 700.0 / 60.0)
+_WET_MOULDING_TEST_PRESSURES = (718 * _G / 3600.0, 1218 * _G / 3600.0)
+_WET_MOULDING_TEST_RATES = (100.0 / 60.0, 700.0 / 60.0)
 
 
 @dataclass(frozen=True)
 class CrossCoulombAdhesion(InterfaceLaw):
-    """Seed 003 contact model (after Doerr et al.): adhesive normal law, penalty-regularised
+    """The wet-moulding paper contact model (after Doerr et al.): adhesive normal law, penalty-regularised
     stick/slip, critical stress Coulomb + Cross viscosity.
 
-    Normal traction, eq. (1), with xi_3 = g_eff and N > 0 in tension (seed convention);
+    Normal traction, eq. (1), with xi_3 = g_eff and N > 0 in tension (the paper's convention);
     the traction passed to the model is p = -N:
 
         N = 0                          xi_3 >= xi_3max      (no contact)
@@ -459,14 +459,14 @@ class CrossCoulombAdhesion(InterfaceLaw):
     r = |xi_T_dot| in mm/s; m then carries (s/mm)^(1-n) so that m r^(1-n) is a number
     (its "MPas/mm" label in Table 1 cannot be literal). With this reading the dry set
     (eta = 1e-7 MPa s/mm) adds only 1e-6 MPa at 10 mm/s to mu p ~ 6e-4 MPa - "dry" - and
-    the infiltrated sets mainly lower mu, with a small rate effect, as seed 003 reports.
+    the infiltrated sets mainly lower mu, with a small rate effect, as the wet-moulding paper reports.
     ``viscous_term="stress"`` reads eq. (3) literally instead (eta in MPa, added as is).
 
     As in eq. (1), N jumps from c_n^T xi_3max to 0 at xi_3max and the law has no history:
     keep c_n^T xi_3max small (it is the peel strength) and start blanks touching (xi_3 = 0)
     or beyond xi_3max.
 
-    Table 1 gives mu, eta_0, eta_inf, m, n; seed 003 uses constant normal parameters
+    Table 1 gives mu, eta_0, eta_inf, m, n; the wet-moulding paper uses constant normal parameters
     without listing them: c_n^P defaults to the model penalty k_n, c_n^T, xi_3max and d_n
     are placeholders (max. adhesion stress c_n^T xi_3max = 1e-3 MPa, half the sled pressure).
     The presets were fitted for slip rates 100-700 mm/min and sled pressures 1.96-3.32 kPa.
@@ -485,11 +485,11 @@ class CrossCoulombAdhesion(InterfaceLaw):
     c_T: float | None = None  # N/mm^3; None: the model's eps regularisation
     d_T: float = 0.0  # N s/mm^3
     viscous_term: str = "rate"  # "rate": eta(r) r ; "stress": eta(r) (literal eq. 3)
-    fitted_rate_range: tuple | None = _SEED003_RATES
-    fitted_pressure_range: tuple | None = _SEED003_PRESSURES
+    fitted_rate_range: tuple | None = _WET_MOULDING_TEST_RATES
+    fitted_pressure_range: tuple | None = _WET_MOULDING_TEST_PRESSURES
 
     name = "cross_coulomb"
-    source = "seed 003 eqs. (1)-(3), Table 1"
+    source = "the wet-moulding paper eqs. (1)-(3), Table 1"
     PRESETS = {
         "dry": {"mu": 0.290, "eta0": 1e-7, "eta_inf": 1e-7, "m": 1.0, "n": 1.0},
         "20 mPas": {"mu": 0.223, "eta0": 1e-4, "eta_inf": 2e-6, "m": 0.01, "n": -5.0},
@@ -520,7 +520,7 @@ class CrossCoulombAdhesion(InterfaceLaw):
         return -N
 
     def normal_traction_np(self, gap, gap_rate=0.0, k_n=None):
-        """Seed 003 eq. (1) as p = -N (MPa) with numpy."""
+        """The wet-moulding paper eq. (1) as p = -N (MPa) with numpy."""
         g = np.asarray(gap, float)
         cP = k_n if self.c_n_penetration is None else self.c_n_penetration
         damp = self.d_n * np.asarray(gap_rate, float)
@@ -575,11 +575,11 @@ class OrientationDependent(InterfaceLaw):
 
         tau = f(dtheta) * tau_base
 
-    Default f (seed 003: "the critical tangential stress is reduced by 30 % to account for
+    Default f (the wet-moulding paper: "the critical tangential stress is reduced by 30 % to account for
     the relative contact orientation of +-45"): f = 1 - reduction * sin^2(2 dtheta), i.e.
     f(0) = f(90) = 1 and f(45) = 1 - reduction, smooth in between and 90-degree periodic as
     a biaxial (0/90) fabric is. ``factor_table`` (dtheta in deg over [0, period/2] -> f)
-    replaces it, e.g. a UD interface with ``period_deg=180``; seed 000 (UD tows with binder)
+    replaces it, e.g. a UD interface with ``period_deg=180``; the fibre-placement paper (UD tows with binder)
     found no influence within 45-90 deg.
 
     The angle is either a constant ``relative_angle_deg`` (reference configuration) or,
@@ -597,7 +597,7 @@ class OrientationDependent(InterfaceLaw):
     other_fibre: tuple | None = None
 
     name = "orientation"
-    source = "seed 003 (30 % reduction at +-45), seed 000 sec. 3.2"
+    source = "the wet-moulding paper (30 % reduction at +-45), the fibre-placement paper sec. 3.2"
 
     def __post_init__(self):
         if self.base is None:
@@ -677,7 +677,7 @@ class Tack(InterfaceLaw):
     increments): re-approaching plies bond again, and a surface within g_f of the tool is
     attracted even if it never touched - a free blank placed inside that range snaps in,
     which Newton may not follow (start blanks touching the tool, g = 0, or beyond g_f).
-    Friction comes from ``base`` with the compressive part of p (zero in tension). Seed 000
+    Friction comes from ``base`` with the compressive part of p (zero in tension). The fibre-placement paper
     uses an adhesion model for the binder "based on an educated guess"; the preset is a
     placeholder of that kind.
     """
@@ -688,8 +688,8 @@ class Tack(InterfaceLaw):
     stiffness_N_mm3: float | None = None
 
     name = "tack"
-    source = "seed 000 sec. 4 (binder adhesion), seed 003 eq. (1) (tension state)"
-    PRESETS = {"seed000_binder_placeholder": {"strength_MPa": 5e-3, "opening_mm": 0.1}}
+    source = "the fibre-placement paper sec. 4 (binder adhesion), the wet-moulding paper eq. (1) (tension state)"
+    PRESETS = {"fibre_placement_binder_placeholder": {"strength_MPa": 5e-3, "opening_mm": 0.1}}
 
     def __post_init__(self):
         if self.base is None:

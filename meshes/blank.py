@@ -3,7 +3,7 @@
 ``rectangle_blank`` builds a structured, fibre-aligned triangulation of a rectangle whose
 sides follow the fibre directions 0/90: a transfinite grid with every cell split by the
 same diagonal ("Right"). Element edges then follow both fibre families, which avoids
-tension locking (seed 001 section 4.1, seed 004), and the nodal-curvature bending model
+tension locking (the membrane-preforming report section 4.1, the NCF paper), and the nodal-curvature bending model
 is exact for constant curvature on this pattern.
 
 Meshes are created on rank 0 and distributed with ghosting of shared facets (needed by

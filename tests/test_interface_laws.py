@@ -1,7 +1,8 @@
-"""Interface laws (seeds 000, 002, 003), virtual friction rig, slip-rate report, temperature fields.
+"""Interface laws (fibre-placement, thermoforming and wet-moulding papers), virtual friction rig,
+slip-rate report, temperature fields.
 
-* presets and closed forms: UFL critical stress == numpy closed form; the seed's numbers;
-* virtual pull-through rig (seed 000 sec. 3, same contact code as forming): for every law,
+* presets and closed forms: UFL critical stress == numpy closed form; the papers' numbers;
+* virtual pull-through rig (the fibre-placement paper sec. 3, same contact code as forming): for every law,
   tau = F_pull / (2 A) reproduces the law's value within 2 % over its parameter range;
 * normal laws (adhesion, tack, damping) through a prescribed-gap rig;
 * slip-rate report vs the fitted range; temperature fields (uniform, analytic, CSV,
@@ -64,7 +65,7 @@ def test_ufl_matches_closed_form(tiny_mesh, cls, preset):
         assert ufl_stress(tiny_mesh, law, p, v, T) == pytest.approx(float(law.analytic_stress(p, v, T)), rel=1e-12)
 
 
-def test_seed003_table1_presets_and_units():
+def test_wet_moulding_table1_presets_and_units():
     """Table 1 values; the MPa s/mm reading makes 'dry' Coulomb and the oils lower mu."""
     expect = {"dry": (0.290, 1e-7, 1e-7, 1.0, 1.0), "20 mPas": (0.223, 1e-4, 2e-6, 0.01, -5.0),
               "135 mPas": (0.203, 9e-5, 3e-6, 0.01, -5.0), "250 mPas": (0.185, 7e-5, 5e-6, 0.01, -5.0)}
@@ -88,29 +89,29 @@ def test_seed003_table1_presets_and_units():
     assert law.analytic_stress(p, v, gap=0.5 * law.xi3_max) == pytest.approx(law.eta_np(v, 20.0) * v)
 
 
-def test_seed000_tables_and_split():
-    law = il.TableCoulomb.preset("seed000_placeholder")
+def test_fibre_placement_tables_and_split():
+    law = il.TableCoulomb.preset("fibre_placement_placeholder")
     v = np.array([0.5, 2.0, 8.0, 32.0])
     mu160, mu120 = law.mu_np(v, 160.0), law.mu_np(v, 120.0)
     assert mu160.max() / mu160.min() < 1.1  # nearly rate-independent at 160 C (Fig. 2b)
     assert mu120.min() > mu160.max() and mu120.max() / mu120.min() > 1.2  # higher, rate-dependent below
     assert law.mu_np(1e3, 200.0) == pytest.approx(law.mu_np(32.0, 160.0))  # held at the table's edges
-    assert il.TableCoulomb.preset("seed000_placeholder_calibrated").mu_np(2.0, 160.0) == pytest.approx(
+    assert il.TableCoulomb.preset("fibre_placement_placeholder_calibrated").mu_np(2.0, 160.0) == pytest.approx(
         0.8 * law.mu_np(2.0, 160.0))
     # eqs. (3)-(6) written out, with the equal pressure split of sec. 4
-    b = il.PenaltyCoulombPolymer.preset("seed000_placeholder")
+    b = il.PenaltyCoulombPolymer.preset("fibre_placement_placeholder")
     c, q = b.coulomb, b.polymer
     p, vel = 0.04, 3.0
     gd = vel / q.h
     eta = q.eta0 / (1 + (q.C * gd) ** (1 - q.n))
     expected = c.mu * p / 2 + q.tau0 + q.a * (p / 2 + q.p0) ** q.b * gd * eta
     assert b.analytic_stress(p, vel) == pytest.approx(expected, rel=1e-12)
-    full = il.PenaltyCoulombPolymer.preset("seed000_placeholder_full_pressure")
+    full = il.PenaltyCoulombPolymer.preset("fibre_placement_placeholder_full_pressure")
     assert full.analytic_stress(p, vel) == pytest.approx(c.mu * p + q.analytic_stress(p, vel), rel=1e-12)
 
 
-def test_hersey_stress_form_is_seed002_force_form():
-    law = il.HerseyLubricated.preset("seed002_peek_placeholder")
+def test_hersey_stress_form_is_the_thermoforming_force_form():
+    law = il.HerseyLubricated.preset("thermoforming_peek_placeholder")
     A = law.test_area_mm2
     for p, V, T in [(0.01, 1.0, 320.0), (0.05, 20.0, 375.0)]:
         eta = law.eta_ref_MPa_s + law.deta_dT_MPa_s_per_C * (T - law.T_ref_C)
@@ -128,7 +129,7 @@ def test_orientation_factor_and_tack_continuity():
     ud = il.OrientationDependent(base, relative_angle_deg=90.0, period_deg=180.0,
                                  factor_table=Table1D((0.0, 45.0, 90.0), (1.0, 0.8, 0.8)))
     assert ud.factor_np([90.0, 45.0, 135.0, 0.0]) == pytest.approx([0.8, 0.8, 0.8, 1.0])
-    t = il.Tack.preset("seed000_binder_placeholder", base=base)
+    t = il.Tack.preset("fibre_placement_binder_placeholder", base=base)
     k = 50.0
     g1 = t.strength_MPa / k
     p = t.normal_traction_np(np.array([-1e-3, g1 * (1 - 1e-9), g1, 0.5 * (g1 + t.opening_mm), t.opening_mm]), k_n=k)
@@ -137,7 +138,7 @@ def test_orientation_factor_and_tack_continuity():
 
 
 def test_penalty_regularised_stick_slip(tiny_mesh):
-    """Seed 003 eq. (2): stick stiffness c_T below tau/c_T of slip, tau_crit in sliding."""
+    """The wet-moulding paper eq. (2): stick stiffness c_T below tau/c_T of slip, tau_crit in sliding."""
     law = il.CrossCoulombAdhesion.preset("dry", c_T=2.0)
     p, dt, eps = 0.003, 0.1, 1e-4
     tau_c = law.analytic_stress(p, 1.0)
@@ -165,10 +166,10 @@ def _check(rig, points):
 def test_rig_tool_ply_coulomb_table(tmp_path):
     from drape_fenicsx.friction_rig import PullThroughRig, write_csv
 
-    rig = PullThroughRig(il.TableCoulomb.preset("seed000_placeholder"), interface="tool-ply")
+    rig = PullThroughRig(il.TableCoulomb.preset("fibre_placement_placeholder"), interface="tool-ply")
     _check(rig, [(0.02, 0.5, 120.0), (0.05, 5.0, 135.0), (0.01, 32.0, 150.0), (0.03, 2.0, 160.0)])
     r = rig.run(0.02, 4.0, 140.0)
-    assert r.mu == pytest.approx(float(rig.law.mu_np(4.0, 140.0)), rel=TOL)  # seed 000 eq. (1)
+    assert r.mu == pytest.approx(float(rig.law.mu_np(4.0, 140.0)), rel=TOL)  # the fibre-placement paper eq. (1)
     pts = rig.sweep([0.02], [1.0, 10.0], [125.0])  # mu vs v at one (p, T): the bench's output
     text = write_csv(pts, tmp_path / "mu_v.csv").read_text().splitlines()
     assert len(text) == 3 and "mu_law" in text[0]
@@ -189,7 +190,7 @@ def test_rig_ply_ply_binder_and_temperature_table():
 def test_rig_hersey_reproduces_mu_eff():
     from drape_fenicsx.friction_rig import PullThroughRig
 
-    law = il.HerseyLubricated.preset("seed002_peek_placeholder")
+    law = il.HerseyLubricated.preset("thermoforming_peek_placeholder")
     side = math.sqrt(law.test_area_mm2)  # the rig is the pull-out specimen of C1, C2
     rig = PullThroughRig(law, interface="tool-ply", length_mm=side, width_mm=side, cells=(5, 5))
     _check(rig, [(0.01, 1.0, 320.0), (0.05, 10.0, 350.0), (0.02, 30.0, 375.0)])
@@ -199,7 +200,7 @@ def test_rig_hersey_reproduces_mu_eff():
 
 
 @pytest.mark.parametrize("preset", list(il.CrossCoulombAdhesion.PRESETS))
-def test_rig_seed003_presets_over_fitted_range(preset):
+def test_rig_wet_moulding_presets_over_fitted_range(preset):
     from drape_fenicsx.friction_rig import PullThroughRig
 
     law = il.CrossCoulombAdhesion.preset(preset)
@@ -210,7 +211,7 @@ def test_rig_seed003_presets_over_fitted_range(preset):
 
 
 def test_rig_orientation_current_fibres_and_stick_penalty():
-    """A 45 deg middle ply between 0 deg clamped plies: tau = 0.7 tau (seed 003)."""
+    """A 45 deg middle ply between 0 deg clamped plies: tau = 0.7 tau (the wet-moulding paper)."""
     from drape_fenicsx.friction_rig import PullThroughRig
 
     base = il.CrossCoulombAdhesion.preset("135 mPas", c_T=5.0)
@@ -317,17 +318,17 @@ def test_preheat_closed_forms():
     assert h1 - l0 == pytest.approx(diff, rel=1e-3)
 
 
-def test_preheat_seed002_like_gradients():
+def test_preheat_ir_heating_and_transfer_gradients():
     """The illustrative IR preheat: centre hotter than edges, core hotter than the faces."""
     from drape_fenicsx.meshes.blank import structured_rectangle
-    from drape_fenicsx.thermal import Preheat, seed002_like_phases
+    from drape_fenicsx.thermal import Preheat, ir_heating_and_transfer_phases
 
     msh, _ = structured_rectangle(MPI.COMM_WORLD, 200.0, 200.0, 10, 10)
     heat = Preheat(msh, 7, 0.31)
-    heat.run(seed002_like_phases(100.0), dt_s=2.0)
+    heat.run(ir_heating_and_transfer_phases(100.0), dt_s=2.0)
     ranges = heat.layer_ranges()
     lo, hi = heat.range()
-    assert 300.0 < lo < hi < 400.0 and hi - lo > 30.0  # seed 002: 320-375 C
+    assert 300.0 < lo < hi < 400.0 and hi - lo > 30.0  # the thermoforming paper: 320-375 C
     assert ranges[3][1] > ranges[0][1] and ranges[3][1] > ranges[6][1]  # middle ply hottest
     T = heat.layer(3)
     x = T.function_space.tabulate_dof_coordinates()
@@ -348,7 +349,7 @@ def _case_dict():
                    "interface": {"law": "cross_coulomb", "preset": "135 mPas",
                                  "orientation": {"relative_angle_deg": 45.0}}},
                   {"name": "die", "shape": {"type": "plane", "point_mm": [0, 0, -0.2], "normal": [0, 0, 1]},
-                   "interface": {"law": "coulomb_table", "preset": "seed000_placeholder",
+                   "interface": {"law": "coulomb_table", "preset": "fibre_placement_placeholder",
                                  "tack": {"strength_MPa": 0.002, "opening_mm": 0.05}}}],
         "process": {"stroke_mm": 1.0, "stroke_tool": "punch"},
         "temperature": {"kind": "centre_to_edge", "centre_C": 160.0, "edge_C": 120.0},
@@ -379,6 +380,6 @@ def test_case_interface_and_temperature_tables():
     with pytest.raises(CaseError, match=r"tools\[1\].interface.*unknown preset 'wet'"):
         parse_case(bad, "case.toml")
     bad = _case_dict()
-    bad["temperature"] = {"kind": "preheat", "layers": 3, "ply_layer": 5, "example": "seed002_like"}
+    bad["temperature"] = {"kind": "preheat", "layers": 3, "ply_layer": 5, "example": "ir_heating_and_transfer"}
     with pytest.raises(CaseError, match=r"\[temperature\] ply_layer must be < layers"):
         parse_case(bad, "case.toml")

@@ -1,4 +1,4 @@
-"""Material library of issue 5 (rubber, NCF, UD prepreg) against closed forms.
+"""Material library (rubber, NCF, UD prepreg) against closed forms.
 
 * incompressible uniaxial (and Ogden equibiaxial) stress of rubber strips;
 * a pressurised circular constant-tension membrane against the exact spherical cap;
@@ -48,7 +48,7 @@ def _p_mooney_rivlin(lam, c10, c01):
 
 
 def _p_ogden(lam, terms):
-    # seed 001 section 3.2.1 gives sum mu_p (lam^a - lam^-a/2): the Cauchy stress = lam * P
+    # the membrane-preforming report section 3.2.1 gives sum mu_p (lam^a - lam^-a/2): the Cauchy stress = lam * P
     return sum(mu * (lam ** (a - 1) - lam ** (-a / 2 - 1)) for mu, a in terms)
 
 
@@ -95,7 +95,7 @@ def test_incompressible_uniaxial_stress(case):
     elif case == "mooney_rivlin":
         mat, P = MooneyRivlinMembrane(0.15, 0.04, T0), lambda lam: _p_mooney_rivlin(lam, 0.15, 0.04)
     else:
-        table1 = ((0.46, 1.4), (0.00027, 10.0), (-0.0074, -3.3))  # seed 001 Table 1
+        table1 = ((0.46, 1.4), (0.00027, 10.0), (-0.0074, -3.3))  # the membrane-preforming report Table 1
         scale = 20.0 if case == "ogden_x20" else 1.0
         mat = ogden_preset("meunier_silicone_x20" if scale > 1 else "meunier_silicone", T0)
         P = lambda lam: _p_ogden(lam, [(scale * m, a) for m, a in table1])  # noqa: E731
@@ -287,7 +287,7 @@ def test_ncf_pseudo_invariants_and_stitch_asymmetry():
 
 # ----------------------------------------------------------------------------- UD prepreg
 def _eta_closed_form(law, rate, eta0=0.02, C=3.0, n=0.3):
-    if law == "cross":  # seed 000 eq. 6
+    if law == "cross":  # the fibre-placement paper eq. 6
         return eta0 / (1.0 + (C * rate) ** (1.0 - n))
     return eta0 * (1.0 + (C * rate) ** 2) ** ((n - 1.0) / 2.0)
 

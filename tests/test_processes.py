@@ -1,4 +1,4 @@
-"""Processes of issue 5: segmented stamps, diaphragm / vacuum forming, wrinkle control.
+"""Forming processes: segmented stamps, diaphragm / vacuum forming, wrinkle control.
 
 Analytic checks first (nodal springs and forces against their closed forms and the
 membrane reaction, frame rotation exact at the edge, vacuum resultant = p x frame area,
@@ -193,7 +193,7 @@ def test_three_stamp_sequence_forms_a_ply_into_a_groove():
 
 def test_small_diaphragm_run_conforms_the_ply_to_the_tool():
     """A UD ply stuck (tack) under a neo-Hookean diaphragm pre-stretched 5 % in an 80 x 80 mm
-    frame tilted 4 deg: the frame turns down onto the table (0.5 s), then the seed 001 Fig. 7
+    frame tilted 4 deg: the frame turns down onto the table (0.5 s), then the membrane-preforming report Fig. 7
     vacuum ramp (scaled to 0.01 MPa) presses membrane and ply onto a spherical mould (R 60)."""
     from drape_fenicsx.laminate import Layer
     from drape_fenicsx.materials_rubber import NeoHookeanMembrane
@@ -301,7 +301,7 @@ def test_sweep_on_two_ranks_runs_side_by_side_and_matches_serial_and_two_rank_ru
 
 
 def test_corner_blank_holders_press_each_corner_with_its_normal_force():
-    """Four force-controlled corner pads (seed 001 Fig. 27) on a ply on the die: each pad's
+    """Four force-controlled corner pads (the membrane-preforming report Fig. 27) on a ply on the die: each pad's
     contact force is its target (1 %), and the die carries their sum."""
     from drape_fenicsx.tools import Plane, Tool
 
@@ -323,7 +323,7 @@ def test_corner_blank_holders_press_each_corner_with_its_normal_force():
     assert -model.tool_terms[0].press_force() == pytest.approx(100.0, rel=1e-4)
 
 
-def test_segmented_stamps_demo_case_parses_with_the_seed004_sequence():
+def test_segmented_stamps_demo_case_parses_with_the_ncf_paper_sequence():
     """demos/segmented_stamps.toml: holders first, then the middle segment, then the slanted ones."""
     from conftest import demo_case
     from drape_fenicsx.case.build import build_tools, stroke_end_time

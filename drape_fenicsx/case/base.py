@@ -58,16 +58,21 @@ def tags_of(union) -> list[str]:
     return [_tag(m, key) for m in typing.get_args(inner)]
 
 
+def check_table(x, y, names=("x", "y")):
+    """A table's abscissae strictly increase and match its values in number."""
+    if len(x) != len(y):
+        raise ValueError(f"{names[0]} and {names[1]} must have the same length")
+    if any(b <= a for a, b in zip(x, x[1:])):
+        raise ValueError(f"{names[0]} must be strictly increasing")
+
+
 class TableSpec(Strict):
     x: list[float] = Field(min_length=2, **allowed("at least 2 strictly increasing values"))
     y: list[float] = Field(min_length=2, **allowed("as many values as x"))
 
     @model_validator(mode="after")
     def _check(self):
-        if len(self.x) != len(self.y):
-            raise ValueError("x and y must have the same length")
-        if any(b <= a for a, b in zip(self.x, self.x[1:])):
-            raise ValueError("x must be strictly increasing")
+        check_table(self.x, self.y)
         return self
 
     def build(self):

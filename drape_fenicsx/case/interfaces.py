@@ -9,24 +9,25 @@ wrapped by an orientation factor and/or tack::
     shape = { ... }
     interface = { law = "cross_coulomb", preset = "135 mPas" }
 
-    [tools.interface.orientation]     # seed 003: -30 % at +-45 deg relative fibre angle
+    [tools.interface.orientation]     # the wet-moulding paper: -30 % at +-45 deg relative fibre angle
     relative_angle_deg = 45.0
 
     [tools.interface.tack]            # tension up to a strength, then debonding
     strength_MPa = 0.005
     opening_mm = 0.1
 
-===================  ==========================================  =============================
-law                  class (``forms/interface_laws.py``)          presets
-===================  ==========================================  =============================
-``coulomb``          ``PenaltyCoulomb`` (mu number or mu(T))      -
-``coulomb_table``    ``TableCoulomb``  mu(T, v)  (seed 000)       seed000_placeholder(_calibrated)
-``penalty_polymer``  ``PenaltyPolymer`` (seed 000 eqs. 4-6)      seed000_placeholder
-``ply_ply_binder``   ``PenaltyCoulombPolymer`` (seed 000)         seed000_placeholder(_full_pressure)
-``hersey``           ``HerseyLubricated`` (seed 002)              seed002_peek_placeholder
-``cross_coulomb``    ``CrossCoulombAdhesion`` (seed 003)          dry, 20 mPas, 135 mPas, 250 mPas
-===================  ==========================================  =============================
+===================  ======================================  =========================================
+law                  class (``forms/interface_laws.py``)     presets
+===================  ======================================  =========================================
+``coulomb``          ``PenaltyCoulomb`` (mu or mu(T))        -
+``coulomb_table``    ``TableCoulomb`` (fibre placement)      fibre_placement_placeholder(_calibrated)
+``penalty_polymer``  ``PenaltyPolymer`` (fibre placement)    fibre_placement_placeholder
+``ply_ply_binder``   ``PenaltyCoulombPolymer`` (fibre pl.)   fibre_placement_placeholder(_full_pressure)
+``hersey``           ``HerseyLubricated`` (thermoforming)    thermoforming_peek_placeholder
+``cross_coulomb``    ``CrossCoulombAdhesion`` (wet moulding) dry, 20 mPas, 135 mPas, 250 mPas
+===================  ======================================  =========================================
 
+The sources are the fibre-placement, thermoforming and wet-moulding papers (titles in DEVELOPING.md).
 A parameter "or table over T" is a number or ``{ temperature_C = [...], values = [...] }``.
 A tool with an ``interface`` must not also set ``friction`` (the law replaces it).
 
@@ -40,7 +41,7 @@ from typing import ClassVar, Literal
 
 from pydantic import Field, model_validator
 
-from drape_fenicsx.case.base import Strict, allowed, tagged
+from drape_fenicsx.case.base import Strict, allowed, check_table, tagged
 
 
 # ----------------------------------------------------------------------------- parameters
@@ -50,10 +51,7 @@ class TemperatureTableSpec(Strict):
 
     @model_validator(mode="after")
     def _check(self):
-        if len(self.temperature_C) != len(self.values):
-            raise ValueError("temperature_C and values must have the same length")
-        if any(b <= a for a, b in zip(self.temperature_C, self.temperature_C[1:])):
-            raise ValueError("temperature_C must be strictly increasing")
+        check_table(self.temperature_C, self.values, ("temperature_C", "values"))
         return self
 
     def build(self):
@@ -194,7 +192,7 @@ class PlyPlyBinderSpec(LawSpec):
     mu: Param | None = Field(None, **allowed("Coulomb coefficient of the penalty-Coulomb part"))
     polymer: PolymerParams | None = Field(None, **allowed("parameters of the penalty-polymer part"))
     pressure_shares: tuple[float, float] | None = Field(
-        None, **allowed("[coulomb, polymer] shares of the pressure, >= 0 (seed 000: [0.5, 0.5])"))
+        None, **allowed("[coulomb, polymer] shares of the pressure, >= 0 (the fibre-placement paper: [0.5, 0.5])"))
     REQUIRED: ClassVar[tuple] = ("mu", "polymer")
 
     @model_validator(mode="after")
@@ -234,7 +232,7 @@ class PlyPlyBinderSpec(LawSpec):
 
 class HerseySpec(LawSpec):
     law: Literal["hersey"]
-    C1_mm2: float | None = Field(None, ge=0, **allowed(">= 0 mm^2 (seed 002 eq. 10, force form)"))
+    C1_mm2: float | None = Field(None, ge=0, **allowed(">= 0 mm^2 (the thermoforming paper eq. 10, force form)"))
     C2: float | None = Field(None, ge=0, **allowed(">= 0"))
     test_area_mm2: float | None = Field(None, gt=0, **allowed("> 0 mm^2: contact area of the pull-out test of C1"))
     eta_ref_MPa_s: float | None = Field(None, gt=0, **allowed("> 0 MPa s at T_ref_C"))
@@ -295,7 +293,7 @@ class FactorTableSpec(Strict):
 
 class OrientationSpec(Strict):
     relative_angle_deg: float = Field(**allowed("relative fibre angle across the interface (deg)"))
-    reduction: float = Field(0.3, ge=0, lt=1, **allowed("0 <= reduction < 1 (seed 003: 0.3 at 45 deg)"))
+    reduction: float = Field(0.3, ge=0, lt=1, **allowed("0 <= reduction < 1 (the wet-moulding paper: 0.3 at 45 deg)"))
     factor_table: FactorTableSpec | None = None
     period_deg: Literal[90.0, 180.0] = Field(90.0, **allowed("90 (biaxial plies) or 180 (UD)"))
 
@@ -312,7 +310,7 @@ class OrientationSpec(Strict):
 
 
 class TackSpec(Strict):
-    preset: str | None = Field(None, **allowed("seed000_binder_placeholder"))
+    preset: str | None = Field(None, **allowed("fibre_placement_binder_placeholder"))
     strength_MPa: float | None = Field(None, ge=0, **allowed(">= 0 MPa (maximum tension)"))
     opening_mm: float | None = Field(None, gt=0, **allowed("> 0 mm (separation at full debonding)"))
     stiffness_N_mm3: float | None = Field(None, gt=0, **allowed("> 0 N/mm^3 (default: the model penalty)"))

@@ -114,7 +114,8 @@ class PreheatSpec(Strict):
     theta: float = Field(0.5, ge=0.5, le=1.0, **allowed("0.5 (Crank-Nicolson) .. 1 (backward Euler)"))
     dt_s: float = Field(1.0, gt=0, **allowed("> 0 s"))
     phases: list[PhaseSpec] | None = Field(None, min_length=1, **allowed("heating / transfer stages"))
-    example: Literal["seed002_like"] | None = Field(None, **allowed("'seed002_like': IR heating + transfer"))
+    example: Literal["ir_heating_and_transfer"] | None = Field(
+        None, **allowed("'ir_heating_and_transfer': IR heating, then transfer (the thermoforming paper)"))
 
     @model_validator(mode="after")
     def _check(self):
@@ -133,8 +134,8 @@ class PreheatSpec(Strict):
                                theta=self.theta)
         lo, hi = thermal._bbox(blank.mesh)
         centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-        if self.example == "seed002_like":
-            phases = thermal.seed002_like_phases(float(max(half)), centre=tuple(centre))
+        if self.example == "ir_heating_and_transfer":
+            phases = thermal.ir_heating_and_transfer_phases(float(max(half)), centre=tuple(centre))
         else:
             phases = [p.build(centre, half) for p in self.phases]
         heat.run(phases, self.dt_s)

@@ -13,7 +13,7 @@ compiled forms (only the mesh and the Constants change):
 * friction on every tool (``DiagnosisFriction``, an ``InterfaceLaw``):
       tau = (mu + dmu_dT (T - T_ref)) p + c_visc |v_slip|   (viscous part only in contact)
   i.e. Coulomb, ``temperature_friction`` (mu as a function of the ply temperature field, like a
-  Table1D-in-T coefficient) and ``rate_friction`` (the Hersey form of seed 002);
+  Table1D-in-T coefficient) and ``rate_friction`` (the Hersey form of the thermoforming paper);
 * shear: the case's shear law scaled by s_shear (1 + beta_T (T - T_ref)) (``temperature_shear``);
 * blank-holder force F(t) = F0 (1 - loss t / t_end) (``holder_force_loss``);
 * gravity scaled by 1 + w_rel (``gravity``: a decoy - the self-weight of a ply is tiny here).
@@ -61,7 +61,7 @@ class DiagnosisFriction(_interface_base()):
     """tau = (mu + dmu_dT (T - T_ref)) p + c_visc v (contact only); Constants: no recompiles."""
 
     name = "diagnosis_friction"
-    source = "Coulomb + temperature-dependent mu + Hersey viscous term (seed 002 eqs. 10-11)"
+    source = "Coulomb + temperature-dependent mu + Hersey viscous term (the thermoforming paper eqs. 10-11)"
 
     def __init__(self, mesh, T_ref_C):
         from dolfinx import fem

@@ -1,6 +1,6 @@
-"""Forming processes of issue 5: segmented stamps (seed 004), diaphragm / vacuum forming
-(seed 001 sec. 2-4) and wrinkle control with corner forces, springs and holders plus the
-parameter sweep of seed 001 sec. 6 (zeta against the control parameter).
+"""Forming processes: segmented stamps (the NCF paper), diaphragm / vacuum forming
+(the membrane-preforming report sec. 2-4) and wrinkle control with corner forces, springs and holders plus the
+parameter sweep of the membrane-preforming report sec. 6 (zeta against the control parameter).
 
 The pieces plug into ``FormingModel`` through three small hooks:
 
@@ -12,14 +12,14 @@ The pieces plug into ``FormingModel`` through three small hooks:
   one layer, nodal springs and forces at the blank corners).
 """
 
-from drape_fenicsx.processes.diaphragm import (SEED001_FIG7_VACUUM, FrameRotation, LayerPressure,
+from drape_fenicsx.processes.diaphragm import (MEMBRANE_REPORT_VACUUM_RAMP, FrameRotation, LayerPressure,
                                                diaphragm_layers, frame_condition)
 from drape_fenicsx.processes.stamps import stamp, stamp_positions, stamp_travel_table, start_order
 from drape_fenicsx.processes.wrinkle_control import (NodalForces, NodalSprings, corner_blank_holders,
                                                      corner_nodes, corner_springs, corner_forces)
 from drape_fenicsx.processes.sweep import parameter_sweep, plot_sweep
 
-__all__ = ["SEED001_FIG7_VACUUM", "FrameRotation", "LayerPressure", "diaphragm_layers", "frame_condition",
+__all__ = ["MEMBRANE_REPORT_VACUUM_RAMP", "FrameRotation", "LayerPressure", "diaphragm_layers", "frame_condition",
            "stamp", "stamp_positions", "stamp_travel_table", "start_order", "NodalForces", "NodalSprings",
            "corner_blank_holders", "corner_nodes", "corner_springs", "corner_forces", "parameter_sweep",
            "plot_sweep"]

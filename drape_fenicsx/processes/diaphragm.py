@@ -1,6 +1,6 @@
-"""Diaphragm / vacuum forming (seed 001 sec. 2-4).
+"""Diaphragm / vacuum forming (the membrane-preforming report sec. 2-4).
 
-The process of seed 001: a rubber membrane is spanned in a frame hinged on one side; the
+The process of the membrane-preforming report: a rubber membrane is spanned in a frame hinged on one side; the
 tacky prepreg stack is laid on it, the frame turns about its hinge until the membrane lies
 on the table over the tool, and vacuum under the membrane presses membrane and stack onto
 the tool; foam blocks beside the tool guide the membrane only. Here:
@@ -12,12 +12,12 @@ the tool; foam blocks beside the tool guide the membrane only. Here:
   as the stack's interface law makes the plies stick to the membrane and to each other;
 * the frame: the membrane's outline nodes are rigid and rotate about the hinge axis,
   a Dirichlet condition with per-node values (``FrameRotation``, ``frame_condition``).
-  A run usually starts from the frame already tilted by the last few degrees (seed 001
+  A run usually starts from the frame already tilted by the last few degrees (the membrane-preforming report
   rotates "another 11 and 18 degrees" in the simulation): ``start_tilted`` puts the whole
   stack in that rigid position and primes the model's predictor with the rigid rotation
   rate, so the first increment starts from the right velocity;
 * vacuum: a follower pressure p(t) on the membrane layer only (``LayerPressure``), from a
-  time table, by default the ramp of seed 001 Fig. 7 (``SEED001_FIG7_VACUUM``, up to
+  time table, by default the ramp of the membrane-preforming report Fig. 7 (``MEMBRANE_REPORT_VACUUM_RAMP``, up to
   0.048 MPa at 0.1 s; full vacuum is 0.1 MPa); p > 0 pushes the membrane against its
   reference normal (+z, away from the side the stack is on when the frame is closed);
 * tools: the mould acts on every layer (plies and membrane where it reaches the tool),
@@ -38,16 +38,16 @@ from dolfinx import fem
 from drape_fenicsx.laminate import Layer
 from drape_fenicsx.model import DirichletCondition
 from drape_fenicsx.tables import Table1D
-from drape_fenicsx.terms.base import State, Term
+from drape_fenicsx.terms.body import FollowerPressureTerm
 
-# seed 001 Fig. 7: time (s) -> vacuum pressure (MPa)
-SEED001_FIG7_VACUUM = Table1D((0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, 0.08, 0.09, 0.1),
+# the membrane-preforming report Fig. 7: time (s) -> vacuum pressure (MPa)
+MEMBRANE_REPORT_VACUUM_RAMP = Table1D((0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.07, 0.08, 0.09, 0.1),
                               (0.0, 0.000025, 0.000099, 0.000222, 0.000394, 0.0015, 0.004, 0.009, 0.018, 0.03,
                                0.048))
 
 
 def vacuum_table(start_s: float = 0.0, duration_s: float = 0.1, p_max_MPa: float | None = None,
-                 base: Table1D = SEED001_FIG7_VACUUM) -> Table1D:
+                 base: Table1D = MEMBRANE_REPORT_VACUUM_RAMP) -> Table1D:
     """The pressure curve ``base`` stretched to ``duration_s`` from ``start_s``, optionally scaled
     to end at ``p_max_MPa``, zero before and held after (a hold point far in time)."""
     x = np.asarray(base.x, float)
@@ -132,7 +132,7 @@ def frame_condition(ply, membrane_layer: int, rotation: FrameRotation, name: str
                               nodal_value=rotation, name=name)
 
 
-class LayerPressure(Term):
+class LayerPressure(FollowerPressureTerm):
     """Follower pressure p(t) (MPa) on the cells of some layers (``FormingModel(extras=[...])``).
 
     Residual p (g1 x g2) . v over the layer's reference area (force -p n dA): p > 0 pushes
@@ -146,31 +146,18 @@ class LayerPressure(Term):
         self.name = name
 
     def build(self, model):
-        from drape_fenicsx.forms.body import follower_pressure_residual
-
         ply = model.ply
         mesh = ply.mesh
-        self.p = fem.Constant(mesh, 0.0)
         md = {"quadrature_degree": 1}
         if self.layers is None:
             dxs = ufl.dx(domain=mesh, metadata=md)
         else:
             dxs = ufl.dx(domain=mesh, subdomain_data=ply.cell_tags, metadata=md)
             dxs = sum((dxs(k + 1) for k in self.layers[1:]), dxs(self.layers[0] + 1))
-        self.dxs = dxs
-        self.residual = follower_pressure_residual(ply.kin, self.p, model.v) * dxs
+        FollowerPressureTerm.__init__(self, ply, self.pressure_fn, model.v, dxs, self.name)
         n = ufl.cross(ply.kin.g1, ply.kin.g2)
-        self.force_forms = [fem.form(-self.p * n[i] * dxs) for i in range(3)]
+        self.force_forms = [fem.form(-self.pressure * n[i] * dxs) for i in range(3)]
         return self.residual
-
-    def start_increment(self, t_new, dt):
-        self.p.value = float(self.pressure_fn(t_new))
-
-    def state(self) -> State:
-        return State(scalars={"pressure_MPa": float(self.p.value)})
-
-    def restore(self, state: State):
-        self.p.value = state.scalars["pressure_MPa"]
 
     def total_force(self, model) -> np.ndarray:
         """Resultant of the pressure on the layers (N), -p int n dA."""
@@ -234,7 +221,7 @@ def build_diaphragm_model(comm, plies, membrane_material, membrane_thickness: fl
     the membrane's mid-surface height, and turns from ``tilt_deg`` (the far edge raised) to
     0 between t = 0 and ``rotation_end_s``, the membrane pre-stretched by ``prestretch``
     in its frame (``FrameRotation``). vacuum: pressure table (MPa) on the membrane
-    (default seed 001 Fig. 7 from ``rotation_end_s`` over 0.5 s). interface: the stack's
+    (default the membrane-preforming report Fig. 7 from ``rotation_end_s`` over 0.5 s). interface: the stack's
     interface law (default ``Tack`` on Coulomb 0.3). Returns (model, info dict).
     """
     from drape_fenicsx.forms.contact import Coulomb

@@ -1,4 +1,4 @@
-"""Segmented stamps (seed 004): rigid stamps, each with its own displacement profile along
+"""Segmented stamps (the NCF paper): rigid stamps, each with its own displacement profile along
 its own (possibly slanted) direction, starting at its own time.
 
 A stamp is an ordinary displacement-controlled ``Tool``: its offset is d(t) = s(t) m, with
@@ -13,7 +13,7 @@ shifted by the start time, zero before it and held at the last travel after it (
     motion = { control = "displacement", direction = [0.5, 0.0, -1.0], start_s = 0.4,
                travel_table = { x = [0.0, 0.3, 0.6], y = [0.0, 4.0, 12.0] } }
 
-(``start_s`` delays the table, the direction is normalised). The seed 004 sequence: blank-
+(``start_s`` delays the table, the direction is normalised). The NCF paper sequence: blank-
 holder stamps first, then several stamps together with different profiles (a wedge among
 them), then slanted ones, giving a continuous forming slope that drives the stack outwards.
 """

@@ -1,5 +1,5 @@
 """Parameter sweeps of a forming run, in parallel where cores allow, and the zeta plot of
-seed 001 Figs. 25, 26 and 28 (wrinkling parameter against the control parameter).
+the membrane-preforming report Figs. 25, 26 and 28 (wrinkling parameter against the control parameter).
 
 ``parameter_sweep(run_one, values, comm)`` splits ``comm`` into ``groups`` sub-communicators
 (default: one per rank, at most one per value); group g runs values g, g + groups, ...
@@ -47,7 +47,7 @@ def parameter_sweep(run_one, values, comm=MPI.COMM_WORLD, groups: int | None = N
 def plot_sweep(results, path, parameter_label: str, key: str = "zeta_per_mm", title: str = "",
                layer_labels=None):
     """zeta (or ``key``) against the swept value, one line per ply when ``key`` holds a list
-    (seed 001 Figs. 25/26/28 style). Call on one rank. Returns the path."""
+    (the membrane-preforming report Figs. 25/26/28 style). Call on one rank. Returns the path."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -1,6 +1,6 @@
-"""Wrinkle control at the blank corners (seed 001 sec. 6.2): forces, springs, blank holders.
+"""Wrinkle control at the blank corners (the membrane-preforming report sec. 6.2): forces, springs, blank holders.
 
-Seed 001 pulls the corners of a [0, 90] blank outwards during press forming in three ways
+The membrane-preforming report pulls the corners of a [0, 90] blank outwards during press forming in three ways
 (its Fig. 23): a force applied directly (Fig. 25), springs attached to the corners with a
 free length of 50 mm and no pretension (Fig. 26), and blank holders on the corners whose
 normal force gives a Coulomb friction force with mu = 0.3 (Fig. 28).
@@ -17,7 +17,7 @@ nodal values. Hence
   pushes unless ``tension_only``, where the force is max(k (l - l0) + T0, 0) smoothed
   over 1e-3 N). Newton gets the exact spring stiffness from ``ufl.derivative``.
 
-Seed 001 stiffens the corner elements ten times for stability; here the load is spread
+The membrane-preforming report stiffens the corner elements ten times for stability; here the load is spread
 over the ``radius_mm`` neighbourhood of the corner instead (``corner_nodes``), which
 serves the same purpose without changing the material.
 
@@ -211,7 +211,7 @@ def _outward(ply, corners_xy):
 
 def corner_springs(ply, corners_xy, stiffness, free_length=50.0, pretension=0.0, radius_mm=0.0, layers=None,
                    directions=None, tension_only=False) -> NodalSprings:
-    """One spring per corner (seed 001 Fig. 23b), anchored ``free_length`` mm outwards.
+    """One spring per corner (the membrane-preforming report Fig. 23b), anchored ``free_length`` mm outwards.
 
     The anchor lies in the blank plane along the outward diagonal (or ``directions``) so the
     spring is exactly at its free length at the start (tension = pretension). A corner's
@@ -235,7 +235,8 @@ def corner_springs(ply, corners_xy, stiffness, free_length=50.0, pretension=0.0,
 
 
 def corner_forces(ply, corners_xy, force, radius_mm=0.0, layers=None, directions=None) -> NodalForces:
-    """Outward in-plane force at each corner (seed 001 Fig. 23a); force: N or Table1D over time."""
+    """Outward in-plane force at each corner (the membrane-preforming report Fig. 23a); force: N or
+    Table1D over time."""
     groups = corner_nodes(ply, corners_xy, radius_mm, layers)
     dirs = directions if directions is not None else _outward(ply, corners_xy)
     return NodalForces(groups, dirs, force)
@@ -243,11 +244,11 @@ def corner_forces(ply, corners_xy, force, radius_mm=0.0, layers=None, directions
 
 def corner_blank_holders(corners_xy, half_size_mm, top_z_mm, normal_force_N, friction=0.3, gap_mm=0.2,
                          max_travel_mm=10.0, direction=(0.0, 0.0, -1.0)) -> list[Tool]:
-    """Blank holders on the corners (seed 001 Fig. 27): per corner a square pad (half size
+    """Blank holders on the corners (the membrane-preforming report Fig. 27): per corner a square pad (half size
     ``half_size_mm``) above the ply, its underside ``gap_mm`` above ``top_z_mm`` (the ply's
     upper surface), pressed along ``direction`` with ``normal_force_N`` (number or Table1D
     over time, > 0) onto the die under the blank (the counter surface, a tool of its own),
-    with Coulomb ``friction`` (seed 001: 0.3; give the die the same).
+    with Coulomb ``friction`` (the membrane-preforming report: 0.3; give the die the same).
     """
     force = _as_table(normal_force_N)
     tools = []

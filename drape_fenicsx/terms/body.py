@@ -103,14 +103,17 @@ class StageHoldTerm(Term):
 
 
 class FollowerPressureTerm(Term):
-    """Pressure p(t) (MPa) on the whole blank, following its normal; ``pressure`` the Constant."""
+    """Pressure p(t) (MPa, callable ``pressure_fn``) following the normal of the blank, over
+    ``measure`` (default the whole blank); ``pressure`` is the Constant."""
 
     name = "pressure"
 
-    def __init__(self, blank, pressure_fn, v):
+    def __init__(self, blank, pressure_fn, v, measure=None, name=None):
         self.pressure_fn = pressure_fn
+        self.name = name or self.name
         self.pressure = fem.Constant(blank.mesh, 0.0)
-        self.residual = body.follower_pressure_residual(blank.kin, self.pressure, v) * dx_linear(blank.mesh)
+        self.measure = dx_linear(blank.mesh) if measure is None else measure
+        self.residual = body.follower_pressure_residual(blank.kin, self.pressure, v) * self.measure
 
     def start_increment(self, t_new, dt):
         self.pressure.value = float(self.pressure_fn(t_new))

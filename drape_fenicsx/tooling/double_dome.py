@@ -3,7 +3,7 @@
 The double dome is the forming benchmark of the woven-composites benchmark exercise
 (Khan, Mabrouki, Vidal-Salle and Boisse, "Numerical and experimental analyses of woven
 composite reinforcement forming using a hypoelastic behaviour. Application to the double
-dome benchmark", J. Mater. Process. Technol. 210, 2010); seeds 000 and 003 form on it.
+dome benchmark", J. Mater. Process. Technol. 210, 2010); the fibre-placement and wet-moulding papers form on it.
 
 **Approximation of the benchmark geometry.** The benchmark tools are CAD spline surfaces
 that are not available here. The only benchmark figure used is the die envelope of a
@@ -48,7 +48,7 @@ Frame: x along the punch (die length), y across, z up; the die top face (flange 
 is at ``die_top_z_mm`` (default -t/2: the blank mid-plane is z = 0 for a single ply with
 z0 = 0 and for a ``Laminate`` with the default stack_bottom_z = -t/2). The punch moves
 along -z (displacement control), the die is fixed and the holder is force-controlled,
-as in ``demos/hemisphere.toml``. Default process figures follow seed 003 (closing speed
+as in ``demos/hemisphere.toml``. Default process figures follow the wet-moulding paper (closing speed
 10 mm/s, blank holder 60 N, tool-ply Coulomb friction 0.3). Units mm, N, s.
 """
 

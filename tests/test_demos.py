@@ -1,0 +1,119 @@
+"""Every demo runs, at reduced size (``DRAPE_DEMO_QUICK=1``), on 1 and on 2 ranks, and prints figures
+in their expected ranges; the 2-rank figures agree with the 1-rank ones within a stated spread.
+
+Each demo is a subprocess (``mpirun -n 2`` for the parallel run) in a temporary folder, with a timeout,
+as DOLFINx's ``python/demo/test.py`` runs its demos. The expected ranges are for the reduced cases; the
+spread between 1 and 2 ranks is what a different partition changes (the ply-ply contact pairs the
+nodes of each rank in its own order, so stacks differ slightly; single plies agree to round-off).
+"""
+
+import json
+import math
+import os
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from test_checkpoint import MPIRUN, PY, REPO
+
+NUMBER = r"([-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)"
+
+
+def _figures_line(text):
+    """max shear / draw-in / punch force of the forming demos' summary line."""
+    m = re.search(rf"max shear angle {NUMBER} deg, max draw-in {NUMBER} mm, peak punch force {NUMBER} N", text)
+    return {"max_shear_deg": float(m[1]), "draw_in_mm": float(m[2]), "punch_force_N": float(m[3])}
+
+
+def _segmented(text):
+    m = re.search(rf"max shear angle {NUMBER} deg, max draw-in {NUMBER} mm, max penetration / thickness {NUMBER}",
+                  text)
+    forces = json.loads(re.search(r"peak stamp forces \(N\): (\{.*\})", text)[1].replace("'", '"'))
+    order = re.search(r"stamps in order of their start: (.*)", text)[1]
+    assert [s.split()[0] for s in order.split(", ")][:3] == ["S1", "S2", "S3"], order  # holders first
+    return {"max_shear_deg": float(m[1]), "draw_in_mm": float(m[2]), "penetration": float(m[3]),
+            "die_force_N": forces["die"], "holder_force_N": forces["S1"]}
+
+
+def _interface_states(text):
+    rows = [json.loads(line) for line in text.splitlines() if line.startswith('{"variant"')]
+    assert [r["variant"] for r in rows] == ["dry", "250 mPas", "160 C", "120 C"]
+    assert all(r["status"] == "complete" for r in rows), rows
+    by = {r["variant"]: r for r in rows}
+    out = {f"{k}_{v.replace(' ', '')}": by[v][k] for v in by for k in ("peak_punch_force_N", "slip_net_max_mm")}
+    # friction falls with temperature: less punch force at 160 C than at 120 C
+    out["hot_minus_cold_punch_N"] = by["160 C"]["peak_punch_force_N"] - by["120 C"]["peak_punch_force_N"]
+    return out
+
+
+def _zeta(text):
+    rows = re.findall(rf"^\s+{NUMBER}\s+{NUMBER}\s+{NUMBER}\s+{NUMBER}\s+{NUMBER}\s+{NUMBER}\s*$", text, re.M)
+    zeta = {float(r[0]): float(r[1]) for r in rows}
+    assert sorted(zeta) == [0.0, 50.0], rows
+    return {"zeta_free": zeta[0.0], "zeta_springs": zeta[50.0], "zeta_drop": zeta[0.0] - zeta[50.0]}
+
+
+def _diaphragm(text):
+    out = {}
+    for label, key in (("without foam", "free"), ("with foam   ", "foam")):
+        m = re.search(rf"{label}: zeta \[{NUMBER}\s+{NUMBER}\] 1/mm, max shear \[{NUMBER}\s+{NUMBER}\] deg, "
+                      rf"bottom ply on the mould {NUMBER} %, bridging gap {NUMBER} mm", text)
+        out.update({f"zeta_{key}": float(m[1]), f"shear_{key}": float(m[3]), f"contact_{key}": float(m[5]),
+                    f"gap_{key}": float(m[6])})
+    return out
+
+
+# demo: (parser, expected ranges of the figures, 1 vs 2 ranks spread per figure (absolute, relative))
+DEMOS = {
+    "double_dome.py": (_figures_line, {"max_shear_deg": (3.0, 7.0), "draw_in_mm": (1.0, 4.0),
+                                       "punch_force_N": (2.0, 8.0)},
+                       {"max_shear_deg": (0.5, 0), "draw_in_mm": (0.3, 0), "punch_force_N": (0, 0.15)}),
+    "hemisphere.py": (_figures_line, {"max_shear_deg": (2.0, 6.0), "draw_in_mm": (1.0, 3.0),
+                                      "punch_force_N": (4.0, 10.0)},
+                      {"max_shear_deg": (0.05, 0), "draw_in_mm": (0.05, 0), "punch_force_N": (0, 0.01)}),
+    "segmented_stamps.py": (_segmented, {"max_shear_deg": (0.1, 2.0), "draw_in_mm": (0.0, 1.0),
+                                         "penetration": (0.0, 0.05), "die_force_N": (1.0, 6.0),
+                                         "holder_force_N": (0.5, 3.0)},
+                            {"max_shear_deg": (0.2, 0), "draw_in_mm": (0.1, 0), "penetration": (0.01, 0),
+                             "die_force_N": (0, 0.1), "holder_force_N": (0, 0.1)}),
+    "interface_states.py": (_interface_states, {"peak_punch_force_N_dry": (4.0, 10.0),
+                                                "slip_net_max_mm_dry": (0.05, 0.5),
+                                                "hot_minus_cold_punch_N": (-5.0, -0.1)},
+                            {"peak_punch_force_N_dry": (0, 0.05), "slip_net_max_mm_dry": (0.02, 0)}),
+    "zeta_sweep.py": (_zeta, {"zeta_free": (0.005, 0.03), "zeta_springs": (0.002, 0.03), "zeta_drop": (0.001, 0.02)},
+                      {"zeta_free": (0, 1e-6), "zeta_springs": (0, 1e-6)}),  # one run per rank: the same arithmetic
+    "diaphragm_forming.py": (_diaphragm, {"zeta_free": (0.002, 0.05), "zeta_foam": (0.002, 0.05),
+                                          "contact_free": (50.0, 100.0), "contact_foam": (50.0, 100.0),
+                                          "gap_free": (0.0, 2.0), "gap_foam": (0.0, 2.0)},
+                             {"zeta_free": (0, 1e-6), "zeta_foam": (0, 1e-6)}),
+}
+# (the diagnosis and calibration demos have their own reduced runs and tests)
+
+
+def _run(demo: str, ranks: int, cwd: Path, timeout: float = 900) -> str:
+    cmd = [PY, str(REPO / "demos" / demo)]
+    if ranks > 1:
+        cmd = [MPIRUN, "-n", str(ranks), *cmd]
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYVISTA_OFF_SCREEN="true", DRAPE_DEMO_QUICK="1")
+    p = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout, start_new_session=True)
+    assert p.returncode == 0, f"{demo} on {ranks} rank(s) failed:\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+    return p.stdout
+
+
+@pytest.mark.parametrize("demo", sorted(DEMOS))
+def test_demo_on_one_and_two_ranks(demo, tmp_path):
+    parse, ranges, spread = DEMOS[demo]
+    figures = {}
+    for ranks in (1, 2):
+        out = tmp_path / f"ranks{ranks}"
+        out.mkdir()
+        figures[ranks] = parse(_run(demo, ranks, out))
+        for key, (lo, hi) in ranges.items():
+            value = figures[ranks][key]
+            assert math.isfinite(value) and lo <= value <= hi, (demo, ranks, key, value, (lo, hi))
+    print(f"{demo}: 1 rank {figures[1]}, 2 ranks {figures[2]}")
+    for key, (abs_tol, rel_tol) in spread.items():
+        a, b = figures[1][key], figures[2][key]
+        assert abs(a - b) <= abs_tol + rel_tol * abs(a), (demo, key, a, b)
