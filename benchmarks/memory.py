@@ -92,19 +92,17 @@ def main(argv=None):
     sim = build_simulation(case, comm, progress=False)
     rss_built = rss_mb()
     samples = []
-    record = sim.record
 
-    def sampled(its, dt):
-        row = record(its, dt)
+    def sample(sim):
         samples.append((sim.increments, rss_mb(), len(gc.get_objects()), peak_mb()))
         if comm.rank == 0 and not args.increments_only:
-            print(f"increment {sim.increments:4d}  t = {sim.model.time:7.4f} s  Newton {its:2d}  "
+            print(f"increment {sim.increments:4d}  t = {sim.model.time:7.4f} s  "
+                  f"Newton {sim.history[-1]['newton_iterations']:2d}  "
                   f"RSS {samples[-1][1]:8.1f} MB  python objects {samples[-1][2]}", flush=True)
         if args.max_increments is not None and sim.increments >= args.max_increments:
             sim.control.t_end = sim.model.time  # ends the run here, with its usual outputs
-        return row
 
-    sim.record = sampled
+    sim.on_accept.append(sample)
     summary = sim.run()
     wall = time.perf_counter() - t0
     rss = [s[1] for s in samples]

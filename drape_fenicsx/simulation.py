@@ -66,8 +66,8 @@ class Simulation:
     """Drive ``model`` with ``solver`` from t = 0 to ``control.t_end``.
 
     stroke_tool: name of the tool whose travel is the "stroke" (the punch).
-    on_accept: callables ``f(simulation)`` run after every accepted increment (monitors, e.g.
-    ``rates.SlipRateMonitor``); append to the list.
+    on_accept: callables ``f(simulation)`` run after every accepted increment, once it is
+    recorded in ``history`` (monitors, e.g. ``rates.SlipRateMonitor``); append to the list.
     """
 
     def __init__(self, model, solver, control: IncrementControl, output_dir=None, stroke_tool=None,
@@ -233,13 +233,13 @@ class Simulation:
                         raise ConvergenceError(msg) from None
                     continue
                 m.accept()
-                for observer in self.on_accept:
-                    observer(self)
                 t = m.time
                 self._activate(t)
                 c.converged(its)
                 self.increments += 1
                 row = self.record(its, dt)
+                for observer in self.on_accept:
+                    observer(self)
                 if self.increments % self.output_every == 0 or c.done(t):
                     self.write_fields()
                 if (self.checkpoint_every and self.writer is not None and not c.done(t)
