@@ -193,40 +193,33 @@ def _json_default(o):
     return str(o)
 
 
-def gather_deformed_triangles(ply, cell_values=None):
-    """Deformed triangles of all ranks on rank 0: (points (3Nc, 3), faces, values) or None."""
-    msh = ply.mesh
-    n_cells = msh.topology.index_map(2).size_local
-    V = ply.V
-    cells_dofs = V.dofmap.list[:n_cells]
-    X = ply.reference_points()
-    U = ply.u.x.array.reshape(-1, 3)
-    pts = (X + U)[cells_dofs].reshape(-1, 3)
-    vals = None if cell_values is None else np.asarray(cell_values)[:n_cells]
-    all_pts = msh.comm.gather(pts, root=0)
-    all_vals = msh.comm.gather(vals, root=0)
-    if msh.comm.rank != 0:
-        return None
-    pts = np.concatenate(all_pts)
-    vals = None if cell_values is None else np.concatenate(all_vals)
-    nc = pts.shape[0] // 3
-    faces = np.hstack([np.full((nc, 1), 3), np.arange(3 * nc).reshape(nc, 3)]).ravel()
-    return pts, faces, vals
+def process_start_time() -> float:
+    """Wall-clock time (epoch s) at which this process started (Linux /proc; else this module's import)."""
+    try:
+        ticks = int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19])
+        boot = next(float(line.split()[1]) for line in Path("/proc/stat").read_text().splitlines()
+                    if line.startswith("btime"))
+        return boot + ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return _IMPORTED
 
 
-def render_cell_field_png(path, triangles, title: str, label: str, clim=None, cmap="viridis"):
-    """Render a cell field on the deformed blank off-screen (rank 0 only)."""
-    os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
-    import pyvista as pv
+_IMPORTED = time.time()
 
-    pts, faces, vals = triangles
-    poly = pv.PolyData(pts, faces)
-    poly.cell_data[label] = vals
-    plotter = pv.Plotter(off_screen=True, window_size=(1200, 900))
-    plotter.add_mesh(poly, scalars=label, cmap=cmap, clim=clim, show_edges=False,
-                     scalar_bar_args={"title": label})
-    plotter.add_text(title, font_size=12)
-    plotter.view_isometric()
-    plotter.camera.elevation = 25
-    plotter.screenshot(str(path))
-    plotter.close()
+
+def wall_time_breakdown(stepping_start: float, post_start: float) -> dict:
+    """The wall-time keys of summary.json (s; ``time.perf_counter`` marks of this process).
+
+    wall_time_s, already in the summary, covers the increments only (with the runs a
+    ``--resume`` continued); this adds start-up (process start to the first increment:
+    imports, mesh, form compilation), post-processing (figures, report, export) and the total.
+    """
+    now = time.perf_counter()
+    total = time.time() - process_start_time()
+    startup = total - (now - stepping_start)
+    return {"wall_time_startup_s": startup, "wall_time_postprocess_s": now - post_start,
+            "wall_time_total_s": total,
+            "wall_time_note": "wall_time_s = the increments only (with the runs a --resume continued); "
+                              "start-up (process start to the first increment: imports, mesh, form compilation) "
+                              "and post-processing (figures, report, export) are wall_time_startup_s and "
+                              "wall_time_postprocess_s; wall_time_total_s = this process from its start"}

@@ -178,12 +178,10 @@ class PlyContact:
         self._D = fem.Function(T3)
         self._p = fem.Function(P1, name="ply_contact_pressure_MPa")
         self._g = fem.Function(P1, name="ply_gap_mm")
-        self._slip = fem.Function(V)
         self._f_expr = fem.Expression(f, pts, jit_options=jit_options)
         self._D_expr = fem.Expression(D, T3.element.interpolation_points, jit_options=jit_options)
         self._p_expr = fem.Expression(self.active * p, P1.element.interpolation_points, jit_options=jit_options)
         self._g_expr = fem.Expression(gap, P1.element.interpolation_points, jit_options=jit_options)
-        self._slip_expr = fem.Expression(slip, pts, jit_options=jit_options)
         if self.t_hist is not None:
             self._tf_expr = fem.Expression(self.active * t_f, pts, jit_options=jit_options)
             self._tf_new = fem.Function(V)
@@ -351,13 +349,32 @@ class PlyContact:
         """Contact pressure / gap / slip of the last converged state (owned slaves)."""
         self._p.interpolate(self._p_expr)
         self._g.interpolate(self._g_expr)
-        self._slip.interpolate(self._slip_expr)
         if self.t_hist is not None:
             self._tf_new.interpolate(self._tf_expr)
             self.t_hist.x.array[:] = self._tf_new.x.array
-        s = np.linalg.norm(self._slip.x.array.reshape(-1, 3)[: self.n_owned], axis=1)
-        self.slip_accumulated += np.where(self.active.x.array[: self.n_owned] > 0, s, 0.0)
+        self.slip_accumulated[self.slaves[self.pairs >= 0]] += self.interface_slip_increment()
         return self._p, self._g
+
+    def interface_slip_increment(self) -> np.ndarray:
+        """|tangential slip| (mm) of the paired owned slaves over the increment, for the output.
+
+        The sliding of the two faces in contact: the slave's lower face x_s - t_s/2 n against
+        the master's upper face x_m + t_m/2 n at the point under it, i.e. dx_s - dx_m -
+        h (n - n_0) with h = (t_s + t_m)/2 and n_0 the master normal at the start of the
+        increment. The mid-surfaces are h apart, so where the stack turns by dtheta their
+        offset h n turns too: that is h dtheta of motion of x_s against x_m but no sliding of
+        the faces (a stack bending over the punch radius without slip would show it).
+        """
+        xs, P, P0 = self._geometry
+        ok = self.pairs >= 0
+        sl = self.slaves[ok]
+        xi, n, _, dxm = _project(xs, P, P0)
+        n0 = np.cross(P0[:, 1] - P0[:, 0], P0[:, 2] - P0[:, 0])
+        n0 /= np.linalg.norm(n0, axis=1)[:, None]
+        h = 0.5 * (self.thick_layer[self.lam.node_layer[sl]] + self.thick_layer[self.tri_layer[self.pairs[ok]]])
+        s = xs - self._x_start[self.global_nodes[sl]] - dxm - h[:, None] * (n - n0)
+        s -= (s * n).sum(axis=1)[:, None] * n
+        return np.where(self.active.x.array[sl] > 0, np.linalg.norm(s, axis=1), 0.0)
 
 
 def _closest_points(p, tris):

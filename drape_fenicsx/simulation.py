@@ -6,60 +6,37 @@ import math
 import time
 
 import numpy as np
-import ufl
-from dolfinx import fem
 from mpi4py import MPI
 
 from drape_fenicsx.errors import ConvergenceError
-from drape_fenicsx.output import (ResultsWriter, gather_deformed_triangles, git_commit,
-                                  render_cell_field_png, versions)
+from drape_fenicsx.output import ResultsWriter, git_commit, versions, wall_time_breakdown
 from drape_fenicsx.stepping import IncrementControl
 
 
 class DrawIn:
-    """Nodal draw-in on the blank boundary: -u . n_out (mm), positive when drawn inwards."""
+    """Draw-in of the blank outline (mm): how far each outline node lies inside the initial
+    outline of its ply, in plan view (``postprocess.draw_in``, the package's one definition;
+    summary.json, fields_nodes.bp, the per-ply files and the report all report this one).
 
-    def __init__(self, ply):
-        mesh = ply.mesh
-        self.Q = fem.functionspace(mesh, ("Lagrange", 1))
-        q = ufl.TestFunction(self.Q)
-        n = ufl.FacetNormal(mesh)
-        ds = ufl.ds(domain=mesh, metadata={"quadrature_rule": "vertex", "quadrature_degree": 1})
-        u = ply.u
-        self._num = fem.form(-(u[0] * n[0] + u[1] * n[1]) * q * ds)
-        self._den = fem.form(q * ds)
-        from dolfinx.fem import petsc as fem_petsc
-        self._fp = fem_petsc
-        den = fem_petsc.assemble_vector(self._den)
-        den.ghostUpdate(addv=_add(), mode=_rev())
-        self.boundary = den.array_r > 0
-        self.den = den.array_r.copy()
-        den.destroy()
-        self.field = fem.Function(self.Q, name="draw_in_mm")
+    ``field`` (P1, ``draw_in_mm``; 0 inside the blank) on the space ``Q``, ``boundary`` the
+    mask of the outline nodes over its local dofs.
+    """
+
+    def __init__(self, model):
+        from drape_fenicsx.postprocess.layers import function, layers_of
+
+        self.model = model
+        self.field = function(model, "draw_in_mm", "P1")
+        self.Q = self.field.function_space
+        self.boundary = layers_of(model).boundary_node
 
     def update(self):
-        num = self._fp.assemble_vector(self._num)
-        num.ghostUpdate(addv=_add(), mode=_rev())
-        n = self.Q.dofmap.index_map.size_local
-        vals = np.zeros(n)
-        vals[self.boundary] = num.array_r[self.boundary] / self.den[self.boundary]
-        num.destroy()
-        self.field.x.array[:n] = vals
-        self.field.x.scatter_forward()
-        comm = self.Q.mesh.comm
-        b = vals[self.boundary]
-        return {"max_mm": comm.allreduce(b.max(initial=-math.inf), op=MPI.MAX),
-                "mean_mm": comm.allreduce(b.sum()) / max(comm.allreduce(b.size), 1)}
+        from drape_fenicsx.postprocess.draw_in import measure_draw_in
 
-
-def _add():
-    from petsc4py import PETSc
-    return PETSc.InsertMode.ADD
-
-
-def _rev():
-    from petsc4py import PETSc
-    return PETSc.ScatterMode.REVERSE
+        plies, _ = measure_draw_in(self.model)
+        n = sum(p.n_nodes for p in plies)
+        return {"max_mm": max(p.max_mm for p in plies),
+                "mean_mm": sum(p.mean_mm * p.n_nodes for p in plies) / n if n else 0.0}
 
 
 class Simulation:
@@ -83,7 +60,7 @@ class Simulation:
         self.activations = sorted(activations, key=lambda a: a[0])
         self.per_ply = per_ply
         self._active = set()
-        self.draw_in = DrawIn(model.ply)
+        self.draw_in = DrawIn(model)
         self.increments = 0
         self.history = []
         # checkpoint / restart (drape_fenicsx/checkpoint.py)
@@ -252,10 +229,13 @@ class Simulation:
             bar.close()
         summary = self.summary(self._wall_before + time.perf_counter() - wall0)
         summary["wall_time_this_process_s"] = time.perf_counter() - wall0
+        post0 = time.perf_counter()
         if self.writer is not None:
             if self.png:
                 self.write_png()
             self.finish_outputs(summary)
+        summary.update(wall_time_breakdown(wall0, post0))
+        if self.writer is not None:
             self.writer.finish(summary)
         return summary
 
@@ -333,13 +313,21 @@ class Simulation:
         }
 
     def write_png(self):
+        """shear_angle.png: the shear angle of every ply, one panel each (``postprocess.render``)."""
+        if self.per_ply:
+            return  # the report draws shear_angle.png with its other figures
+        import os
+
+        from drape_fenicsx.postprocess.gather import cell_values, gather_stack
+        from drape_fenicsx.postprocess.render import colour_range, render_plies
+
         m = self.model
         m.update_output_fields()
-        tri = gather_deformed_triangles(m.ply, m.shear_angle_deg.x.array)
-        if tri is not None:
-            import os
-
+        stack = gather_stack(m, {"shear_angle_deg": cell_values(m.shear_angle_deg)})
+        if stack is not None:
             tmp = self.writer.dir / "shear_angle.tmp.png"  # renamed when complete
-            render_cell_field_png(tmp, tri, f"{self.title}: shear angle at stroke {self.stroke():.1f} mm",
-                                  "shear angle [deg]")
+            plies = stack.plies()
+            render_plies(tmp, plies, "shear_angle_deg", "shear angle [deg]", cmap="coolwarm",
+                         clim=colour_range([p.cell_data["shear_angle_deg"] for p in plies], symmetric=True),
+                         title=f"{self.title}: shear angle at stroke {self.stroke():.1f} mm")
             os.replace(tmp, self.writer.dir / "shear_angle.png")

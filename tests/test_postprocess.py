@@ -318,6 +318,12 @@ def test_export_round_trip_csv_and_abaqus(tmp_path):
 
 
 def test_report_and_ply_series_for_two_ply_stack(tmp_path):
+    """The per-ply series (PVD + VTU on the formed geometry), the report page and figures."""
+    import json
+
+    import meshio
+    import pyvista as pv
+
     model = _formed_stack(MPI.COMM_WORLD)
     history = [{"time_s": 0.1 * i, "stroke_mm": 2.0 * i, "punch_force_N": 5.0 * i * i} for i in range(6)]
     series = pp.write_ply_fields(model, tmp_path / "plies", 0.0)
@@ -325,17 +331,59 @@ def test_report_and_ply_series_for_two_ply_stack(tmp_path):
     pp.write_ply_fields(model, tmp_path / "plies", 1.0)
     pp.close_ply_fields(model)
     paths = pp.write_report(model, tmp_path, history=history, title="two-ply test")
+    lv = layers_of(model)
+    x_now = lv.current_points()[: lv.n_nodes]
+    z_max = lv.max(x_now[:, 2].max())
     if MPI.COMM_WORLD.rank == 0:
-        assert len(series) == 4 and all(p.is_dir() for p in series)
-        for key in ("markdown", "html", "json", "force_stroke", "bottom_shear", "top_transverse", "top_thickness"):
+        assert [p.name for p in series] == ["ply_bottom.pvd", "ply_top.pvd"]
+        reader = pv.get_reader(str(series[1]))
+        assert list(reader.time_values) == [0.0, 1.0]
+        reader.set_active_time_value(1.0)
+        top = reader.read()[0]
+        # the VTU holds the formed geometry itself (no warp): the dome top 4.0 * 1.1 above z0
+        assert top.points[:, 2].max() == pytest.approx(z_max, rel=1e-12)
+        assert {"shear_angle_deg", "thickness_mm", "transverse_flag"} <= set(top.cell_data.keys())
+        assert {"displacement_mm", "slip_accumulated_mm", "draw_in_mm"} <= set(top.point_data.keys())
+        m = meshio.read(tmp_path / "plies" / "ply_top" / "00001.vtu")
+        np.testing.assert_allclose(m.points, top.points, rtol=0, atol=0)
+        for key in ("markdown", "html", "json", "force_stroke", "formed_3d", "shear", "transverse", "flags",
+                    "thickness", "slip", "draw_in"):
             assert paths[key].is_file() and paths[key].stat().st_size > 500, key
         md = paths["markdown"].read_text()
-        assert "| bottom |" in md and "| top |" in md and "zeta [1/mm]" in md
+        assert "| quantity | unit | bottom | top |" in md and "wrinkling parameter zeta" in md
+        assert "seed" not in md.lower() and "issue" not in md.lower()
         page = paths["html"].read_text()
-        for name in ("ply_bottom_shear.png", "ply_top_transverse.png", "force_stroke.png"):
-            assert f"src='{name}'" in page and (tmp_path / name).is_file()
-        rows = __import__("json").loads(paths["json"].read_text())["plies"]
+        assert "<table>" in page and "<pre>" not in page
+        for name in ("shear_angle.png", "transverse_flags.png", "force_stroke.png", "formed_3d.png"):
+            assert f'src="{name}"' in page and (tmp_path / name).is_file()
+        rows = json.loads(paths["json"].read_text())["plies"]
         assert rows[0]["shear_max_deg"] > 1.0 and rows[1]["zeta_per_mm"] > 0.0
+
+
+def test_formed_shape_vtu_and_stl(tmp_path):
+    """export_structural writes every formed ply as VTU (all fields) and STL, readable by meshio
+    and pyvista, with partition-independent ids and the formed positions."""
+    import meshio
+    import pyvista as pv
+
+    model = _formed_stack(MPI.COMM_WORLD)
+    paths = pp.export_structural(model, tmp_path)
+    table = pp.element_table(model)
+    if MPI.COMM_WORLD.rank != 0:
+        return
+    for k, name in enumerate(("bottom", "top")):
+        vtu, stl = paths["formed"][name]["vtu"], paths["formed"][name]["stl"]
+        m = meshio.read(vtu)
+        sel = table.ply == k
+        np.testing.assert_array_equal(m.cell_data["element_id"][0], table.element_id[sel])
+        ids = m.point_data["node_id"]
+        xyz = dict(zip(table.node_id, table.node_xyz))
+        np.testing.assert_allclose(m.points, np.array([xyz[i] for i in ids]), atol=1e-12)
+        np.testing.assert_allclose(m.cell_data["shear_angle_deg"][0], table.shear[sel], atol=1e-12)
+        s = pv.read(stl)
+        assert s.n_cells == sel.sum() and s.n_points == ids.size
+        order = lambda P: P[np.lexsort(np.round(P, 4).T)]  # noqa: E731  (readers renumber STL points)
+        np.testing.assert_allclose(order(np.asarray(s.points)), order(m.points), atol=1e-4)  # STL: float32
 
 
 @pytest.mark.mpi
@@ -362,3 +410,104 @@ def test_parallel_export_equals_serial():
                         "thickness_max_mm"):
                 assert p[key] == pytest.approx(s[key], rel=1e-10, abs=1e-14), key
     comm.barrier()
+
+
+# ----------------------------------------------------------------------------- pages and comparison
+def _chromium():
+    import shutil
+
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def _render_page(html_file: Path, png: Path, tmp: Path) -> dict:
+    """Load a page in headless Chromium; screenshot it and report what the browser saw."""
+    import json
+    import subprocess
+
+    probe = html_file.with_name("probe_" + html_file.name)
+    script = ("<script>window.addEventListener('load', () => { const i = [...document.images];"
+              "document.body.dataset.probe = JSON.stringify({images: i.length,"
+              "loaded: i.filter(x => x.complete && x.naturalWidth > 0).length,"
+              "tables: document.querySelectorAll('table').length, cells: document.querySelectorAll('td').length,"
+              "overflow: document.documentElement.scrollWidth > window.innerWidth + 1}); });</script>")
+    probe.write_text(html_file.read_text().replace("</body>", script + "</body>"))
+    base = [_chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+            "--disable-component-update", "--disable-sync", "--no-first-run", "--hide-scrollbars",
+            "--window-size=1280,2400", "--virtual-time-budget=10000"]
+    run = lambda extra, name: subprocess.run(  # noqa: E731
+        base + [f"--user-data-dir={tmp / name}"] + extra + [probe.as_uri()], capture_output=True, text=True,
+        timeout=120)
+    dom = run(["--dump-dom"], "profile_dom").stdout
+    run([f"--screenshot={png}"], "profile_png")
+    probe.unlink()
+    start = dom.index("data-probe=") + len("data-probe=") + 1
+    quote = dom[start - 1]
+    import html as _html
+
+    return json.loads(_html.unescape(dom[start:dom.index(quote, start)]))
+
+
+@pytest.mark.skipif(_chromium() is None, reason="Chromium is not installed (Debian: apt-get install chromium)")
+def test_report_renders_in_chromium(tmp_path):
+    """The report is real HTML: Chromium loads every figure, shows tables, nothing overflows
+    the page width, and the screenshot is not blank."""
+    model = _formed_stack(MPI.COMM_WORLD)
+    history = [{"time_s": 0.1 * i, "stroke_mm": 2.0 * i, "punch_force_N": 5.0 * i * i} for i in range(6)]
+    paths = pp.write_report(model, tmp_path, history=history, title="two-ply test")
+    if MPI.COMM_WORLD.rank != 0:
+        return
+    import matplotlib.image as mpimg
+
+    seen = _render_page(paths["html"], tmp_path / "page.png", tmp_path)
+    assert seen["images"] >= 8 and seen["loaded"] == seen["images"], seen
+    assert seen["tables"] == 2 and seen["cells"] > 30 and not seen["overflow"], seen
+    img = mpimg.imread(tmp_path / "page.png")
+    assert img.shape[1] == 1280 and img[..., :3].std() > 0.05  # a page with content, not a blank one
+
+
+def _fake_run(model, root: Path, name: str, scale: float) -> Path:
+    """A results folder as a run leaves it (history, summary, report, structural) at u * scale."""
+    import json
+
+    out = root / name
+    model.ply.u.x.array[:] *= scale
+    history = [{"time_s": 0.1 * i, "stroke_mm": 2.0 * i, "punch_force_N": 5.0 * i * i * scale,
+                "max_shear_angle_deg": 3.0 * i * scale} for i in range(6)]
+    rows = pp.ply_summary(model)
+    pp.write_report(model, out, history=history, title=name, pngs=False, rows=rows)
+    pp.export_structural(model, out / "structural")
+    model.ply.u.x.array[:] /= scale
+    if MPI.COMM_WORLD.rank == 0:
+        with open(out / "history.csv", "w") as fh:
+            fh.write(",".join(history[0]) + "\n" + "\n".join(",".join(str(v) for v in r.values()) for r in history))
+        (out / "summary.json").write_text(json.dumps({"max_shear_angle_deg": max(r["shear_max_deg"] for r in rows),
+                                                      "increments": 5, "plies": rows, "versions": {"x": name}}))
+        (out / "status.json").write_text(json.dumps({"status": "complete"}))
+    MPI.COMM_WORLD.barrier()
+    return out
+
+
+def test_compare_two_runs(tmp_path, capsys):
+    """drape compare: the differing summary keys with B - A, overlays and outlines, one page."""
+    from drape_fenicsx.cli import main
+
+    model = _formed_stack(MPI.COMM_WORLD)
+    a = _fake_run(model, tmp_path, "run_a", 1.0)
+    b = _fake_run(model, tmp_path, "run_b", 1.2)
+    assert main(["compare", str(a), str(b), "-o", str(tmp_path / "cmp")]) == 0
+    if MPI.COMM_WORLD.rank != 0:
+        return
+    from drape_fenicsx.postprocess.compare import compare_runs
+
+    out = compare_runs(a, b, tmp_path / "cmp")
+    keys = {r["key"]: r for r in out["differences"]}
+    assert "increments" not in keys and "versions.x" not in keys  # equal / bookkeeping
+    r = keys["plies.top.shear_max_deg"]
+    assert r["b"] > r["a"] and r["diff"] == pytest.approx(r["b"] - r["a"])
+    assert "plies.top.draw_in_max_mm" in keys
+    for f in ("force_stroke.png", "shear_stroke.png", "draw_in.png", "shear_distribution.png", "compare.html"):
+        assert (tmp_path / "cmp" / f).stat().st_size > 1000, f
+    printed = capsys.readouterr().out
+    assert "plies.top.shear_max_deg" in printed and "%" in printed
+    page = (tmp_path / "cmp" / "compare.html").read_text()
+    assert "<table>" in page and 'src="draw_in.png"' in page

@@ -1,4 +1,4 @@
-"""Per-ply defect outputs, report and structural export of a forming run (issue 3).
+"""Per-ply outputs of a forming run: defect fields, formed-shape files, figures, report, export.
 
 Every function takes the ``FormingModel`` (its ``.ply`` a ``Ply`` - treated as one layer - or
 a ``Laminate``), evaluates at the current displacement and returns DOLFINx Functions and/or
@@ -11,19 +11,26 @@ Modules (one concept each; the package exports their main functions - the draw-i
 functions are ``measure_draw_in`` / ``evaluate_wrinkling`` so that they do not shadow the modules):
 
 * ``fields``    shear angle, deformed fibre directions, transverse Green-Lagrange strain with
-                gap / compression flags (seed 000 sec. 5.2), thickness and fibre volume
-                fraction from the area change (seed 004 packing limit), inter-ply slip
-                (accumulated, net) and ply-ply contact state (seed 003 Fig. 5);
-* ``wrinkling`` zeta of seed 001 sec. 6.2.1 from nodal principal curvatures against the tool's;
-* ``draw_in``   deformed outline against the initial one, per ply and per outline edge;
+                gap / compression flags, thickness and fibre volume fraction from the area
+                change (area-locking packing limit), inter-ply slip (accumulated, net) and
+                ply-ply contact state;
+* ``wrinkling`` the wrinkling parameter zeta from nodal principal curvatures against the tool's;
+* ``draw_in``   deformed outline against the initial one in plan view, per ply and outline edge
+                (the one draw-in of the package: summary.json, fields and report use it);
+* ``gather``    the one path from distributed arrays to a triangle mesh on rank 0;
+* ``vtu``       formed plies as VTU / PVD / STL files (meshio), the field set they carry;
+* ``series``    per-ply time series (``write_ply_fields``: a PVD index of VTU files per ply);
 * ``export``    per-element fibre angles and thickness on the deformed mesh as CSV and an
-                Abaqus include (*DISTRIBUTION / *ORIENTATION per ply), with readers;
-* ``series``    per-ply VTX time series (``write_ply_fields``);
-* ``report``    per-ply PNGs, force vs stroke, summary table, markdown + HTML page;
+                Abaqus include (*DISTRIBUTION / *ORIENTATION per ply), with readers, and the
+                formed VTU / STL of every ply;
+* ``render``    figures: one panel per ply, the formed part with the tools, outlines;
+* ``page``      Markdown -> HTML with one stylesheet (every report of the package);
+* ``report``    the forming report: summary table, figures, definitions;
+* ``compare``   two results folders side by side (``drape compare``);
 * ``layers``    the shared per-ply bookkeeping.
 
-Integration into a run (``drape_fenicsx/simulation.py``; not wired in by this package). With
-``from drape_fenicsx import postprocess as pp`` and ``out`` the results folder:
+Integration into a run (``drape_fenicsx/simulation.py``). With ``from drape_fenicsx import
+postprocess as pp`` and ``out`` the results folder:
 
 1. After every accepted increment, i.e. after ``model.accept()`` (which refreshes the
    bending curvatures and calls ``ply_contact.update_fields(); ply_contact.record()`` - the
@@ -33,8 +40,6 @@ Integration into a run (``drape_fenicsx/simulation.py``; not wired in by this pa
 
        pp.write_ply_fields(model, out / "plies", model.time)
 
-   (collective; one VTX pair per ply; do not call ``ply_contact.record()`` again - it would
-   add the last slip increment twice).
 2. At the end of the run (also when it failed, for the last converged state)::
 
        pp.close_ply_fields(model)
@@ -42,8 +47,8 @@ Integration into a run (``drape_fenicsx/simulation.py``; not wired in by this pa
        pp.export_structural(model, out / "structural")
 
    ``write_report`` adds report.md / report.html / report_summary.json and the PNGs;
-   ``export_structural`` writes structural.csv and structural.inp. Their per-ply summary
-   (``pp.ply_summary(model)``) can go into summary.json under a "plies" key.
+   ``export_structural`` writes structural.csv, structural.inp and the formed ply_<name>.vtu /
+   .stl. Their per-ply summary (``pp.ply_summary(model)``) goes into summary.json under "plies".
 3. Options a case file may expose: gap / compression thresholds (0.25 / -0.10), Vf0 (0.6),
    Vf_max (0.907), thickness law ("compaction" | "volume"), wrinkling reference
    ("discrete" | "analytic") and free-node policy ("nearest" | "exclude" | "flat"),
@@ -57,14 +62,17 @@ from drape_fenicsx.postprocess.export import (ElementTable, element_table, expor
                                               write_abaqus, write_csv)
 from drape_fenicsx.postprocess.fields import (all_fields, cell_state, contact_state, fibre_directions, interply_slip,
                                               layer_statistics, shear_angle, thickness_and_vf, transverse_strain)
-from drape_fenicsx.postprocess.report import ply_summary, plot_force_stroke, render_ply_pngs, write_report
+from drape_fenicsx.postprocess.gather import PlyMesh, StackMesh, gather_stack
+from drape_fenicsx.postprocess.report import ply_summary, plot_force_stroke, render_figures, write_report
 from drape_fenicsx.postprocess.series import PlyFieldWriter, close_ply_fields, write_ply_fields
+from drape_fenicsx.postprocess.vtu import gather_formed, read_ply, write_formed
 from drape_fenicsx.postprocess.wrinkling import Wrinkling, evaluate_wrinkling, wrinkling_parameter
 
 __all__ = [
     "PlyDrawIn", "measure_draw_in", "ElementTable", "element_table", "export_structural", "read_abaqus", "read_csv",
     "write_abaqus", "write_csv", "all_fields", "cell_state", "contact_state", "fibre_directions", "interply_slip",
     "layer_statistics", "shear_angle", "thickness_and_vf", "transverse_strain", "ply_summary", "plot_force_stroke",
-    "render_ply_pngs", "write_report", "PlyFieldWriter", "close_ply_fields", "write_ply_fields", "Wrinkling",
+    "render_figures", "write_report", "PlyMesh", "StackMesh", "gather_stack",
+    "gather_formed", "read_ply", "write_formed", "PlyFieldWriter", "close_ply_fields", "write_ply_fields", "Wrinkling",
     "evaluate_wrinkling", "wrinkling_parameter",
 ]

@@ -54,6 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from drape_fenicsx.postprocess.fields import VF_MAX, cell_state, thickness_vf_values
+from drape_fenicsx.postprocess.gather import gather_stack
 from drape_fenicsx.postprocess.layers import layers_of, safe_name
 
 CSV_COLUMNS = ["element_id", "ply", "ply_name", "x", "y", "z", "nx", "ny", "nz", "angle1_deg", "angle2_deg",
@@ -112,28 +113,18 @@ def element_table(model, vf0: float = 0.6, vf_max: float = VF_MAX, law: str = "c
     """Gather the export data of all owned cells on ``root`` (None on the other ranks)."""
     lv = layers_of(model)
     st = cell_state(model)
-    nc, nn = lv.n_cells, lv.n_nodes
-    cell_ids, node_ids = lv.ids()
-    x = lv.current_points()
-    conn_local = lv.cell_nodes_ccw[:nc]
     t, _ = thickness_vf_values(st.area_ratio, lv.thickness0[lv.cell_layer], vf0, vf_max, law)
-    local = dict(eid=cell_ids[:nc], ply=lv.cell_layer[:nc], conn=node_ids[conn_local],
-                 xyz=x[conn_local], f1=st.fibre[0][:nc], f2=st.fibre[1][:nc], t=t[:nc],
-                 shear=st.shear_deg[:nc], nid=node_ids[:nn], nx=x[:nn])
-    parts = lv.comm.gather(local, root=root)
-    if lv.comm.rank != root:
+    stack = gather_stack(model, {"f1": st.fibre[0], "f2": st.fibre[1], "t": t, "shear": st.shear_deg}, root=root)
+    if stack is None:
         return None
-    cat = {k: np.concatenate([p[k] for p in parts]) for k in local}
-    order = np.argsort(cat["eid"], kind="stable")
-    xyz = cat["xyz"][order]
+    xyz = stack.points[stack.triangles]
     normal = triangle_normals(xyz)
-    f1, f2 = cat["f1"][order], cat["f2"][order]
-    nid, inv = np.unique(cat["nid"], return_index=True)
-    return ElementTable(element_id=cat["eid"][order], ply=cat["ply"][order].astype(np.int64),
-                        ply_names=list(lv.names), centroid=xyz.mean(axis=1), normal=normal,
-                        angle1=fibre_angle_deg(f1, normal), angle2=fibre_angle_deg(f2, normal),
-                        thickness=cat["t"][order], shear=cat["shear"][order], connectivity=cat["conn"][order],
-                        fibre1=f1, fibre2=f2, node_id=nid, node_xyz=cat["nx"][inv],
+    f1, f2 = stack.cell_data["f1"], stack.cell_data["f2"]
+    return ElementTable(element_id=stack.cell_ids, ply=stack.cell_ply, ply_names=list(lv.names),
+                        centroid=xyz.mean(axis=1), normal=normal, angle1=fibre_angle_deg(f1, normal),
+                        angle2=fibre_angle_deg(f2, normal), thickness=stack.cell_data["t"],
+                        shear=stack.cell_data["shear"], connectivity=stack.node_ids[stack.triangles], fibre1=f1,
+                        fibre2=f2, node_id=stack.node_ids, node_xyz=stack.points,
                         thickness0=[float(v) for v in lv.thickness0])
 
 
@@ -315,11 +306,15 @@ def read_abaqus(path) -> ElementTable:
 
 def export_structural(model, directory, basename: str = "structural", materials: dict | None = None,
                       section: str | None = "homogeneous", vf0: float = 0.6, vf_max: float = VF_MAX,
-                      law: str = "compaction") -> dict:
+                      law: str = "compaction", formed: bool = True) -> dict:
     """Write ``<basename>.csv`` and ``<basename>.inp`` into ``directory`` (rank 0); collective.
 
-    Returns {"csv": path, "inp": path} on every rank.
+    formed=True also writes the formed shape of every ply, ``ply_<name>.vtu`` (all output
+    fields) and ``ply_<name>.stl`` (``vtu.write_formed``). Returns {"csv": path, "inp": path,
+    "formed": {ply: {"vtu": path, "stl": path}}} on every rank.
     """
+    from drape_fenicsx.postprocess.vtu import write_formed
+
     directory = Path(directory)
     lv = layers_of(model)
     table = element_table(model, vf0=vf0, vf_max=vf_max, law=law)
@@ -329,4 +324,6 @@ def export_structural(model, directory, basename: str = "structural", materials:
         write_csv(table, paths["csv"])
         write_abaqus(table, paths["inp"], materials=materials, section=section)
     lv.comm.barrier()
+    if formed:
+        paths["formed"] = write_formed(model, directory, field_options={"vf0": vf0, "vf_max": vf_max, "law": law})
     return paths

@@ -44,14 +44,19 @@ contact.
 Inter-ply slip and contact state (stacks with ``model.ply_contact``; every node of ply k > 0
 is a slave of the nearest ply below, see ``drape_fenicsx.ply_contact``):
 
-* accumulated slip: ``PlyContact.slip_accumulated``, the sum of |tangential increment| over
-  the accepted increments (path length, mm);
-* net slip: the tangential distance, now, between the slave node and the master material
-  point that lay under it in the flat reference stack: x_m(t) = sum_j xi_j x_j(t) on the
-  master triangle found once in the reference configuration, d = x_s - x_m,
-  net = |d - (d.n) n| with n the current normal of that triangle (mm). Slave nodes with no
-  master below them at the start (beyond a smaller lower ply) have no net slip
-  (``slip_defined`` = 0);
+* accumulated slip: ``PlyContact.slip_accumulated``, the path length (mm) of the sliding of
+  the two faces in contact, summed over the accepted increments: the slave's lower face
+  against the master's upper face at the point under it (``PlyContact.interface_slip_increment``;
+  the turn of the offset between the mid-surfaces where the stack bends is not slip);
+* net slip: the distance, now, between the point of the lower ply under the slave node and
+  the lower ply's material point that lay under it in the flat reference stack (mm):
+  x_m0(t) = sum_j xi_j x_j(t) on the master triangle found once in the reference, x_m(t)
+  the slave's projection on the master triangle it is paired with now (on the plane of the
+  initial triangle if it is not paired), net = |d - (d.n) n|, d = x_m - x_m0, n the normal
+  there. Both figures follow the same point over the lower ply, so the path is never shorter
+  than the distance (up to the lower ply's own stretch between the two points after the
+  slip, which the net distance includes); slave nodes with no master below them at the
+  start (beyond a smaller lower ply) have no net slip (``slip_defined`` = 0);
 * contact state per slave node, seed 003 Fig. 5 convention: -1 pressure (p > tol), +1 tension
   (p < -tol, adhesive laws such as ``Tack`` or ``CrossCoulombAdhesion``), 0 no contact. The
   pressure is the one ``PlyContact.record()`` stored at the last ``model.accept()``; nodes of
@@ -290,6 +295,8 @@ def _barycentric_2d(p, T):
 
 def net_slip_values(model) -> tuple[np.ndarray, np.ndarray]:
     """(net slip (owned nodes), defined mask (owned nodes)) at the current displacement."""
+    from drape_fenicsx.ply_contact import _project
+
     lv = layers_of(model)
     net = np.zeros(lv.n_nodes)
     defined = np.zeros(lv.n_nodes, dtype=bool)
@@ -301,11 +308,17 @@ def net_slip_values(model) -> tuple[np.ndarray, np.ndarray]:
     Xc = pc.X_ref + U
     ok = tri[:, 0] >= 0
     sl = pc.slaves[ok]
-    Pm = Xc[tri[ok]]  # (n, 3, 3)
-    xm = np.einsum("ni,nij->nj", xi[ok], Pm)
-    nrm = np.cross(Pm[:, 1] - Pm[:, 0], Pm[:, 2] - Pm[:, 0])
+    P0 = Xc[tri[ok]]  # (n, 3, 3): the initial master triangle, now
+    xm0 = np.einsum("ni,nij->nj", xi[ok], P0)
+    xs = Xc[pc.global_nodes[sl]]
+    nrm = np.cross(P0[:, 1] - P0[:, 0], P0[:, 2] - P0[:, 0])
     nrm /= np.linalg.norm(nrm, axis=1)[:, None]
-    d = Xc[pc.global_nodes[sl]] - xm
+    xm = xs - ((xs - xm0) * nrm).sum(1)[:, None] * nrm  # not paired: on the initial triangle's plane
+    if pc.pairs is not None:
+        paired = pc.pairs[ok] >= 0
+        P = Xc[pc.tri[pc.pairs[ok][paired]]]
+        _, nrm[paired], xm[paired], _ = _project(xs[paired], P, P)
+    d = xm - xm0
     dt = d - (d * nrm).sum(1)[:, None] * nrm
     net[sl] = np.linalg.norm(dt, axis=1)
     defined[sl] = True

@@ -1,60 +1,62 @@
-"""One-page forming report: per-ply pictures, punch force vs stroke, table of summary figures.
+"""One-page forming report: summary table, figures of every ply, the formed part with its tools.
 
 ``write_report(model, directory, history=...)`` (collective; files written by rank 0):
 
-  report.md / report.html      the page (HTML embeds the PNGs by relative path)
-  report_summary.json          the table as numbers
-  force_stroke.png             every ``*_force_N`` column of the history against ``stroke_mm``
-  ply_<name>_shear.png         shear angle (deg) on the deformed ply
-  ply_<name>_transverse.png    left: transverse strain of the family with the larger |E_t|
-                               (signed); right: flags (+1 gap > 25 %, -1 compression < -10 %)
-  ply_<name>_thickness.png     thickness estimate (mm)
+  report.md / report.html   the page (Markdown, and HTML rendered from it by ``page``)
+  report_summary.json       the table as numbers, with the options used
+  force_stroke.png          every ``*_force_N`` column of the history against ``stroke_mm``
+  formed_3d.png             the formed stack with the tools at their final position
+  shear_angle.png           shear angle (deg), one panel per ply, one colour range
+  transverse_strain.png     transverse strain of the family with the larger |E_t| (signed)
+  transverse_flags.png      +1 gap (E_t > 25 %), -1 compression (E_t < -10 %), 0 sound
+  thickness.png             thickness estimate (mm)
+  slip.png                  accumulated inter-ply slip (mm) of every ply that lies on another
+  draw_in.png               plan view of the initial and formed outline of every ply
 
 Summary figures per ply (``ply_summary``): max / area-weighted mean |shear| (deg), gap and
 compression area (% of the deformed ply area, either fibre family flagged), zeta (1/mm,
 ``evaluate_wrinkling``), max / mean draw-in (mm, ``measure_draw_in``), max accumulated / net inter-ply slip
-(mm; "-" for the bottom ply, which has no slave nodes), thickness range (mm) and max Vf.
+(mm; "-" for the bottom ply, which lies on no other ply), thickness range (mm) and max Vf.
 
 History rows are those of ``Simulation.history`` (dicts with ``stroke_mm`` and
-``<tool>_force_N``) or a path to a ``history.csv``. PNGs are rendered off-screen with
-pyvista, like ``drape_fenicsx.output.render_cell_field_png``.
-
-``write_ply_fields`` (per-ply VTX time series) lives in ``series.py`` and is re-exported here.
+``<tool>_force_N``) or a path to a ``history.csv``. Figures: ``render`` (pyvista
+off-screen, matplotlib) from the one gathered mesh of ``gather``.
 """
 
 from __future__ import annotations
 
 import csv
-import html
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
 from drape_fenicsx.postprocess.draw_in import measure_draw_in
-from drape_fenicsx.postprocess.fields import (VF_MAX, cell_state, combined_flag, flags_from_strain,
-                                              layer_statistics, thickness_vf_values)
+from drape_fenicsx.postprocess.fields import VF_MAX, cell_state, layer_statistics
 from drape_fenicsx.postprocess.layers import layers_of
+from drape_fenicsx.postprocess.page import md_table, write_page
+from drape_fenicsx.postprocess.render import (colour_range, plot_outlines, render_formed_3d, render_plies,
+                                              tool_surfaces)
 from drape_fenicsx.postprocess.series import close_ply_fields, write_ply_fields  # noqa: F401  (re-export)
+from drape_fenicsx.postprocess.vtu import gather_formed
 from drape_fenicsx.postprocess.wrinkling import evaluate_wrinkling
 
-TABLE_COLUMNS = [
-    ("ply", "ply", "{}"),
-    ("shear_max_deg", "max shear [deg]", "{:.2f}"),
-    ("shear_mean_deg", "mean shear [deg]", "{:.2f}"),
-    ("gap_area_percent", "gap area [%]", "{:.2f}"),
-    ("compression_area_percent", "compression area [%]", "{:.2f}"),
-    ("zeta_per_mm", "zeta [1/mm]", "{:.3g}"),
-    ("draw_in_max_mm", "max draw-in [mm]", "{:.2f}"),
-    ("draw_in_mean_mm", "mean draw-in [mm]", "{:.2f}"),
-    ("slip_accumulated_max_mm", "max slip acc. [mm]", "{:.2f}"),
-    ("slip_net_max_mm", "max slip net [mm]", "{:.2f}"),
-    ("thickness_range_mm", "thickness [mm]", "{}"),
-    ("vf_max", "max Vf", "{:.3f}"),
+# (key in the summary rows, quantity, unit, format): the report's table, one column per ply
+TABLE_ROWS = [
+    ("shear_max_deg", "max shear angle", "deg", "{:.2f}"),
+    ("shear_mean_deg", "mean shear angle (area-weighted)", "deg", "{:.2f}"),
+    ("gap_area_percent", "gap area", "%", "{:.2f}"),
+    ("compression_area_percent", "compression area", "%", "{:.2f}"),
+    ("zeta_per_mm", "wrinkling parameter zeta", "1/mm", "{:.3g}"),
+    ("draw_in_max_mm", "max draw-in", "mm", "{:.2f}"),
+    ("draw_in_mean_mm", "mean draw-in", "mm", "{:.2f}"),
+    ("slip_accumulated_max_mm", "max inter-ply slip, accumulated", "mm", "{:.3f}"),
+    ("slip_net_max_mm", "max inter-ply slip, net", "mm", "{:.3f}"),
+    ("thickness_min_mm", "min thickness", "mm", "{:.3f}"),
+    ("thickness_max_mm", "max thickness", "mm", "{:.3f}"),
+    ("vf_max", "max fibre volume fraction", "-", "{:.3f}"),
+    ("area_mm2", "formed area", "mm^2", "{:.5g}"),
 ]
-
-
 # ============================================================================ numbers
 def ply_summary(model, *, gap_threshold: float = 0.25, compression_threshold: float = -0.10, vf0: float = 0.6,
                 vf_max: float = VF_MAX, law: str = "compaction", wrinkling_options=None,
@@ -85,81 +87,47 @@ def _fmt(value, spec):
 
 
 # ============================================================================ pictures
-def gather_ply_triangles(model, k: int, values: np.ndarray, root: int = 0):
-    """Deformed triangles of ply k (all ranks' owned cells) on ``root``: (points, faces, values)."""
+def _governing_strain(ply, two_families: bool) -> np.ndarray:
+    """E_t of the family with the larger |E_t| (UD: the fibre's transverse strain only)."""
+    e1, e2 = ply.cell_data["transverse_strain1"], ply.cell_data["transverse_strain2"]
+    return np.where((np.abs(e1) >= np.abs(e2)) | (not two_families), e1, e2)
+
+
+def render_figures(model, directory, stack, *, gap_threshold: float = 0.25, compression_threshold: float = -0.10,
+                   law: str = "compaction", title: str = "") -> dict:
+    """The report's figures of a gathered stack (``vtu.gather_formed``, rank 0 only): {kind: file name}."""
     lv = layers_of(model)
-    cells = lv.owned_cells(k)
-    x = lv.current_points()
-    pts = x[lv.cell_nodes[cells]].reshape(-1, 3)
-    vals = np.asarray(values)[cells]
-    parts = lv.comm.gather((pts, vals), root=root)
-    if lv.comm.rank != root:
-        return None
-    pts = np.concatenate([p[0] for p in parts])
-    vals = np.concatenate([p[1] for p in parts])
-    nc = pts.shape[0] // 3
-    faces = np.hstack([np.full((nc, 1), 3), np.arange(3 * nc).reshape(nc, 3)]).ravel()
-    return pts, faces, vals
-
-
-def _render(path, panels, title, window=(1200, 900)):
-    """panels: list of (triangles, label, clim, cmap, n_colors, annotations)."""
-    os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
-    import pyvista as pv
-
-    plotter = pv.Plotter(off_screen=True, window_size=(window[0] * len(panels), window[1]),
-                         shape=(1, len(panels)))
-    for j, (tri, label, clim, cmap, n_colors, annotations) in enumerate(panels):
-        plotter.subplot(0, j)
-        pts, faces, vals = tri
-        poly = pv.PolyData(pts, faces)
-        poly.cell_data[label] = vals
-        kw = {"n_colors": n_colors} if n_colors else {}
-        sargs = {"title": label}
-        if annotations:
-            sargs["n_labels"] = 0
-        plotter.add_mesh(poly, scalars=label, cmap=cmap, clim=clim, show_edges=False, scalar_bar_args=sargs,
-                         annotations=annotations, **kw)
-        plotter.add_text(title if j == 0 else label, font_size=12)
-        plotter.view_isometric()
-        plotter.camera.elevation = 25
-    plotter.screenshot(str(path))
-    plotter.close()
-
-
-def render_ply_pngs(model, directory, *, gap_threshold: float = 0.25, compression_threshold: float = -0.10,
-                    vf0: float = 0.6, vf_max: float = VF_MAX, law: str = "compaction", title: str = "") -> dict:
-    """Shear, transverse strain + flags and thickness PNGs of every ply; {ply: {kind: file name}}."""
-    lv = layers_of(model)
-    st = cell_state(model)
-    et = st.transverse_strain
-    # the family with the larger |E_t| (UD: the fibre's transverse strain only)
-    governing = np.where((np.abs(et[0]) >= np.abs(et[1])) | ~lv.cell_two_families, et[0], et[1])
-    flag = combined_flag(flags_from_strain(et, gap_threshold, compression_threshold, lv.cell_two_families))
-    t, _ = thickness_vf_values(st.area_ratio, lv.thickness0[lv.cell_layer], vf0, vf_max, law)
     directory = Path(directory)
-    out = {}
-    for k, name in enumerate(lv.names):
-        fn = lv.file_names[k]
-        tris = {key: gather_ply_triangles(model, k, v) for key, v in
-                (("shear", st.shear_deg), ("et", governing), ("flag", flag), ("t", t))}
-        files = {"shear": f"ply_{fn}_shear.png", "transverse": f"ply_{fn}_transverse.png",
-                 "thickness": f"ply_{fn}_thickness.png"}
-        if lv.comm.rank == 0:
-            head = f"{title} ply {name}".strip()
-            _render(directory / files["shear"], [(tris["shear"], "shear angle [deg]", None, "viridis", None, None)],
-                    f"{head}: shear angle")
-            m = max(float(np.abs(tris["et"][2]).max(initial=0.0)), 1.2 * gap_threshold)
-            _render(directory / files["transverse"],
-                    [(tris["et"], "transverse GL strain [-]", [-m, m], "coolwarm", None, None),
-                     (tris["flag"], "flag", [-1.5, 1.5], ["#3b4cc0", "#dddddd", "#b40426"], 3,
-                      {-1.0: f"compression < {compression_threshold:g}", 0.0: "sound",
-                       1.0: f"gap > {gap_threshold:g}"})],
-                    f"{head}: transverse strain")
-            _render(directory / files["thickness"], [(tris["t"], "thickness [mm]", None, "magma", None, None)],
-                    f"{head}: thickness ({law})")
-        out[name] = files
-    return out
+    plies = stack.plies()
+    for ply, fam in zip(plies, lv.families):
+        ply.cell_data["governing_transverse_strain"] = _governing_strain(ply, fam == 2)
+    head = f"{title}: " if title else ""
+    files = {"formed_3d": "formed_3d.png", "shear": "shear_angle.png", "transverse": "transverse_strain.png",
+             "flags": "transverse_flags.png", "thickness": "thickness.png", "draw_in": "draw_in.png"}
+    b = np.array([stack.points.min(0), stack.points.max(0)])
+    pad = np.array([0.08, 0.08, 0.0]) * (b[1] - b[0]) + np.array([5.0, 5.0, 8.0])
+    bounds = np.column_stack([b[0] - pad, b[1] + pad]).ravel()
+    shear_lim = colour_range([p.cell_data["shear_angle_deg"] for p in plies], symmetric=True)
+    render_formed_3d(directory / files["formed_3d"], model, stack, clim=shear_lim,
+                     tools=tool_surfaces(model, bounds), title=f"{head}formed part and tools")
+    render_plies(directory / files["shear"], plies, "shear_angle_deg", "shear angle [deg]", clim=shear_lim,
+                 cmap="coolwarm", title=f"{head}shear angle")
+    m = max(colour_range([p.cell_data["governing_transverse_strain"] for p in plies], symmetric=True)[1],
+            1.2 * gap_threshold)
+    render_plies(directory / files["transverse"], plies, "governing_transverse_strain", "transverse GL strain [-]",
+                 clim=(-m, m), cmap="coolwarm", title=f"{head}transverse strain (family with the larger |E_t|)")
+    render_plies(directory / files["flags"], plies, "transverse_flag", "flag", clim=(-1.5, 1.5),
+                 cmap=["#3b4cc0", "#dddddd", "#b40426"], n_colors=3,
+                 annotations={-1.0: f"compression < {compression_threshold:g}", 0.0: "sound",
+                              1.0: f"gap > {gap_threshold:g}"}, title=f"{head}gap / compression flags")
+    render_plies(directory / files["thickness"], plies, "thickness_mm", "thickness [mm]", cmap="viridis",
+                 title=f"{head}thickness ({law} law)")
+    if len(plies) > 1:
+        files["slip"] = "slip.png"
+        render_plies(directory / files["slip"], plies[1:], "slip_accumulated_mm", "accumulated slip [mm]",
+                     cmap="viridis", point_data=True, title=f"{head}inter-ply slip on the ply below")
+    plot_outlines(directory / files["draw_in"], [("this run", plies)], title=f"{head}draw-in: outlines in plan view")
+    return files
 
 
 def _history_rows(history) -> list[dict]:
@@ -199,18 +167,38 @@ def plot_force_stroke(history, path, stroke_key: str = "stroke_mm", force_keys=N
 
 
 # ============================================================================ page
-def _table_markdown(rows) -> str:
-    head = "| " + " | ".join(h for _, h, _ in TABLE_COLUMNS) + " |"
-    sep = "|" + "|".join("---" for _ in TABLE_COLUMNS) + "|"
-    body = ["| " + " | ".join(_fmt(r.get(k), f) for k, _, f in TABLE_COLUMNS) + " |" for r in rows]
-    return "\n".join([head, sep] + body)
+def summary_table(rows) -> str:
+    """The summary figures as a Markdown table: one row per quantity, one column per ply."""
+    body = [[q, u] + [_fmt(r.get(k), f) for r in rows] for k, q, u, f in TABLE_ROWS]
+    return md_table(["quantity", "unit"] + [r["ply"] for r in rows], body)
 
 
-def _table_html(rows) -> str:
-    head = "".join(f"<th>{html.escape(h)}</th>" for _, h, _ in TABLE_COLUMNS)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(_fmt(r.get(k), f))}</td>" for k, _, f in TABLE_COLUMNS)
-                   + "</tr>" for r in rows)
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+def draw_in_table(rows) -> str:
+    """Draw-in per outline edge of every ply (edges split at the outline's corners)."""
+    body = []
+    for r in rows:
+        for e in r.get("draw_in_edges", []):
+            (x0, y0), (x1, y1) = e["start_mm"], e["end_mm"]
+            body.append([r["ply"], e["edge"], f"({x0:.0f}, {y0:.0f}) - ({x1:.0f}, {y1:.0f})", _fmt(e["max_mm"], "{:.2f}"),
+                         _fmt(e["mean_mm"], "{:.2f}")])
+    return md_table(["ply", "edge", "from - to (reference, mm)", "max [mm]", "mean [mm]"], body)
+
+
+DEFINITIONS = [
+    "**shear angle**: the change of the angle between the two fibre families (deg), positive when they close up;",
+    "**transverse strain**: Green-Lagrange strain perpendicular to a fibre family; above the gap threshold "
+    "tows open up (gaps), below the compression threshold they are compressed (wrinkling of tows);",
+    "**thickness, fibre volume fraction**: from the area change J with the fibre volume conserved, "
+    "Vf t J = Vf0 t0 (law 'compaction': the ply keeps its thickness until the packing limit Vf_max, "
+    "then thickens; 'volume': t = t0 / J);",
+    "**zeta**: wrinkling parameter, the area-weighted mean of |K_ply - K_tool| over the elements with the "
+    "modified mean curvature K = (|k1| + |k2|) / 2 (after Haanappel and after Dong and Wang);",
+    "**draw-in**: in plan view, how far an outline node now lies inside the initial outline of its ply (mm; "
+    "negative where the ply spread outwards);",
+    "**inter-ply slip**: sliding of a ply over the ply below it. Accumulated: the path length of the sliding "
+    "of the two faces in contact over the stroke; net: the distance on the lower ply between the point now "
+    "under a node and the point under it at the start (mm).",
+]
 
 
 def write_report(model, directory, history=None, *, title: str = "drape_fenicsx forming report",
@@ -230,49 +218,42 @@ def write_report(model, directory, history=None, *, title: str = "drape_fenicsx 
                 vf_max=vf_max, law=law)
     if rows is None:
         rows = ply_summary(model, wrinkling_options=wrinkling_options, corner_angle_deg=corner_angle_deg, **opts)
-    images = render_ply_pngs(model, directory, title=title, **opts) if pngs else {}
-    paths = {"markdown": directory / "report.md", "html": directory / "report.html",
-             "json": directory / "report_summary.json"}
+    stack = gather_formed(model, field_options=opts, wrinkling_options=wrinkling_options,
+                          corner_angle_deg=corner_angle_deg) if pngs else None
+    paths = {"json": directory / "report_summary.json"}
     hist = _history_rows(history)
     if lv.comm.rank == 0:
-        force_png = plot_force_stroke(hist, directory / "force_stroke.png", title=title) if hist else None
-        if force_png is not None:
-            paths["force_stroke"] = force_png
+        figures = render_figures(model, directory, stack, gap_threshold=gap_threshold,
+                                 compression_threshold=compression_threshold, law=law, title=title) if pngs else {}
+        if hist and plot_force_stroke(hist, directory / "force_stroke.png", title=title) is not None:
+            figures = {"force_stroke": "force_stroke.png", **figures}
         last = hist[-1] if hist else {}
-        facts = [f"plies (bottom to top): {', '.join(lv.names)}",
-                 f"transverse-strain flags: gap > {gap_threshold:+.0%}, compression < {compression_threshold:+.0%} "
-                 "(seed 000 sec. 5.2)",
-                 f"thickness / Vf: law '{law}', Vf0 = {vf0:g}, Vf_max = {vf_max:g}",
-                 "zeta: seed 001 sec. 6.2.1, K = (|k1| + |k2|)/2, reference "
+        facts = [f"plies, bottom to top: {', '.join(lv.names)}",
+                 f"transverse-strain flags: gap above {gap_threshold:+.0%}, compression below "
+                 f"{compression_threshold:+.0%}",
+                 f"thickness and fibre volume fraction: law '{law}', Vf0 = {vf0:g}, Vf_max = {vf_max:g}",
+                 f"zeta against the tool curvature, reference "
                  f"'{(wrinkling_options or {}).get('reference', 'discrete')}'"]
         if last:
             facts.insert(0, f"final state: time {last.get('time_s', float('nan')):.4g} s, "
-                            f"stroke {last.get('stroke_mm', float('nan')):.4g} mm")
+                            f"stroke {last.get('stroke_mm', float('nan')):.4g} mm, {len(hist)} increments")
             peak = {k: max(abs(float(r.get(k, 0.0))) for r in hist) for k in last if k.endswith("_force_N")}
             if peak:
                 facts.insert(1, "peak forces: " + ", ".join(f"{k[:-8]} {v:.4g} N" for k, v in peak.items()))
-        md = [f"# {title}", ""] + [f"- {f}" for f in facts] + ["", "## Summary per ply", "", _table_markdown(rows), ""]
-        if force_png is not None:
-            md += ["## Punch force vs stroke", "", f"![force vs stroke]({force_png.name})", ""]
-        for name, files in images.items():
-            md += [f"## Ply {name}", "", " ".join(f"![{kind}]({fn})" for kind, fn in files.items()), ""]
-        paths["markdown"].write_text("\n".join(md))
-        css = ("body{font-family:sans-serif;max-width:1400px;margin:auto}table{border-collapse:collapse}"
-               "td,th{border:1px solid #999;padding:3px 6px;text-align:right}img{width:32%}")
-        h = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-             f"<style>{css}</style></head><body><h1>{html.escape(title)}</h1><ul>"]
-        h += [f"<li>{html.escape(f)}</li>" for f in facts]
-        h += ["</ul><h2>Summary per ply</h2>", _table_html(rows)]
-        if force_png is not None:
-            h.append(f"<h2>Punch force vs stroke</h2><img style='width:50%' src='{force_png.name}'>")
-        for name, files in images.items():
-            h.append(f"<h2>Ply {html.escape(name)}</h2>" + "".join(
-                f"<img alt='{kind}' src='{html.escape(fn)}'>" for kind, fn in files.items()))
-        h.append("</body></html>")
-        paths["html"].write_text("\n".join(h))
+        sections = [("force_stroke", "Tool force vs stroke"), ("formed_3d", "Formed part with the tools"),
+                    ("shear", "Shear angle"), ("transverse", "Transverse strain"),
+                    ("flags", "Gaps and compression"), ("thickness", "Thickness"), ("slip", "Inter-ply slip")]
+        md = [f"# {title}", ""] + [f"- {f}" for f in facts]
+        md += ["", "## Summary per ply", "", summary_table(rows), ""]
+        for key, heading in sections:
+            if key in figures:
+                md += [f"## {heading}", "", f"![{heading}]({figures[key]})", ""]
+        md += ["## Draw-in", ""]
+        if "draw_in" in figures:
+            md += [f"![draw-in]({figures['draw_in']})", ""]
+        md += [draw_in_table(rows), "", "## Definitions", ""] + [f"- {d}" for d in DEFINITIONS] + [""]
+        paths.update(write_page(directory, "report", "\n".join(md), title))
         paths["json"].write_text(json.dumps({"plies": rows, "options": opts}, indent=2, default=str))
-        for name, files in images.items():
-            for kind, fn in files.items():
-                paths[f"{name}_{kind}"] = directory / fn
+        paths.update({k: directory / f for k, f in figures.items()})
     lv.comm.barrier()
     return paths
