@@ -356,25 +356,23 @@ class PlyContact:
         return self._p, self._g
 
     def interface_slip_increment(self) -> np.ndarray:
-        """|tangential slip| (mm) of the paired owned slaves over the increment, for the output.
+        """Slip (mm) of the paired owned slaves over the increment, for the output.
 
-        The sliding of the two faces in contact: the slave's lower face x_s - t_s/2 n against
-        the master's upper face x_m + t_m/2 n at the point under it, i.e. dx_s - dx_m -
-        h (n - n_0) with h = (t_s + t_m)/2 and n_0 the master normal at the start of the
-        increment. The mid-surfaces are h apart, so where the stack turns by dtheta their
-        offset h n turns too: that is h dtheta of motion of x_s against x_m but no sliding of
-        the faces (a stack bending over the punch radius without slip would show it).
+        The path of the point under the slave over the master ply: the slave's projection on
+        its master triangle moves from xi_0 (start of the increment) to xi (now), i.e. by
+        |sum_j (xi_j - xi_0j) x_j| on the master's current surface. Not |dx_s - dx_m| (the
+        increment the friction law works on): the mid-surfaces are h = (t_s + t_m)/2 apart, and
+        where the stack turns by dtheta their offset h n turns with it, which moves x_s
+        against x_m by h dtheta without any sliding (0.5 mm on a dome wall turned by 1 rad).
         """
         xs, P, P0 = self._geometry
-        ok = self.pairs >= 0
-        sl = self.slaves[ok]
-        xi, n, _, dxm = _project(xs, P, P0)
+        sl = self.slaves[self.pairs >= 0]
         n0 = np.cross(P0[:, 1] - P0[:, 0], P0[:, 2] - P0[:, 0])
         n0 /= np.linalg.norm(n0, axis=1)[:, None]
-        h = 0.5 * (self.thick_layer[self.lam.node_layer[sl]] + self.thick_layer[self.tri_layer[self.pairs[ok]]])
-        s = xs - self._x_start[self.global_nodes[sl]] - dxm - h[:, None] * (n - n0)
-        s -= (s * n).sum(axis=1)[:, None] * n
-        return np.where(self.active.x.array[sl] > 0, np.linalg.norm(s, axis=1), 0.0)
+        xi0 = np.clip(_barycentric_in_plane(self._x_start[self.global_nodes[sl]], P0, n0), -0.5, 1.5)
+        xi0 /= xi0.sum(axis=1)[:, None]  # as in _project
+        step = np.einsum("ni,nij->nj", self.xi - xi0, P)
+        return np.where(self.active.x.array[sl] > 0, np.linalg.norm(step, axis=1), 0.0)
 
 
 def _closest_points(p, tris):

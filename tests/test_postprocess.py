@@ -253,6 +253,62 @@ def test_interply_slip_accumulated_net_and_contact_state():
     assert np.all(_owned(pp.contact_state(tack).state, lv_t, "node")[lv_t.owned_nodes(1)] == 1.0)
 
 
+def _bend_and_slide(model, kappa_end, slide_end, steps=24):
+    """Both plies bent about the y axis to curvature kappa (the top one kept radially over the
+    bottom one, i.e. no sliding of the faces) while the top ply slides by ``slide`` along the
+    arc; ``steps`` increments of the ply contact. Returns the slave-node mask of the top ply."""
+    lam, pc = model.ply, model.ply_contact
+    lv = layers_of(model)
+    X = lv.X[:, 0]
+    z0 = lv.X[:, 2]
+    zb = lv.X[lv.node_layer == 0, 2].max()
+    top = lv.node_layer == 1
+
+    def state(tau):
+        k = max(tau * kappa_end, 1e-9)
+        R = 1.0 / k
+        phi = (X + np.where(top, tau * slide_end, 0.0)) / R
+        r = R + (z0 - zb)  # mid-surface radius of each ply
+        x = np.column_stack([r * np.sin(phi), lv.X[:, 1], zb - R + r * np.cos(phi)])
+        return x - lv.X
+
+    prev = state(0.0)
+    for tau in np.linspace(0.0, 1.0, steps + 1)[1:]:
+        for f, v in ((lam.u_prev, prev), (lam.u, state(tau))):
+            f.x.array.reshape(-1, 3)[: lv.n_nodes_local] = v
+            f.x.scatter_forward()
+        pc.new_increment()
+        pc.update_fields()
+        pc.record()
+        prev = state(tau)
+    return top[: lv.n_nodes]
+
+
+@pytest.mark.parametrize("slide", [0.0, 1.0])
+def test_slip_of_a_bending_stack_accumulated_at_least_net(slide):
+    """Two plies bent over R = 20 mm (the normal turns by up to 1 rad at the strip ends) while
+    the top one slides by 0 or 1 mm along the arc. The accumulated slip is the sliding of the
+    faces - 0 without sliding, although the mid-surfaces, h = 0.5 mm apart, move against each
+    other by up to h * 1 rad = 0.5 mm - and the net slip never exceeds it (path >= distance)."""
+    model = _stack(MPI.COMM_WORLD)
+    top = _bend_and_slide(model, 1.0 / 20.0, slide)
+    lv = layers_of(model)
+    s = pp.interply_slip(model)
+    acc = _owned(s.accumulated, lv, "node")[top]
+    net = _owned(s.net, lv, "node")[top]
+    inner = np.abs(lv.X[: lv.n_nodes][top, 0]) < 15.0  # nodes that stay over the bottom ply
+    # the 5 mm facets of the bottom ply inscribed in the arc shift the point under a node by
+    # up to ~0.07 mm (|dx_s - dx_m| would count the offset's turn: up to 0.5 mm)
+    if slide == 0.0:
+        assert acc[inner].max() < 0.08 and net[inner].max() < 0.08
+    else:
+        assert np.all(acc[inner] >= net[inner]), (acc[inner] - net[inner]).min()
+        np.testing.assert_allclose(acc[inner], slide, atol=0.1)
+        np.testing.assert_allclose(net[inner], slide, atol=0.1)
+        row = pp.layer_statistics(model)[1]
+        assert row["slip_accumulated_max_mm"] >= row["slip_net_max_mm"]
+
+
 def test_draw_in_of_a_uniform_shrink():
     """Shrink by s = 0.9 about the centre (40 x 20 mm, two plies): a boundary node at (x, y)
     ends at distance min(20 - s|x|, 10 - s|y|) inside the outline."""

@@ -196,7 +196,8 @@ def compare_runs(run_a, run_b, output=None, everything: bool = False) -> dict:
         figures["Max shear angle vs stroke"] = "shear_stroke.png"
     pa, pb = a.plies(), b.plies()
     if pa and pb:
-        plot_outlines(out / "draw_in.png", [(a.label, pa), (b.label, pb)], title="draw-in: formed outlines in plan view")
+        plot_outlines(out / "draw_in.png", [(a.label, pa), (b.label, pb)],
+                      title="draw-in: formed outlines in plan view")
         figures["Draw-in: formed outlines"] = "draw_in.png"
         _shear_distribution(out / "shear_distribution.png", [pa, pb], [a.label, b.label])
         figures["Shear angle distribution"] = "shear_distribution.png"

@@ -23,7 +23,7 @@ import os
 import numpy as np
 
 PANEL_PX = (640, 560)  # one ply panel (width, height)
-BAR_PX = 200  # the colour-bar column
+BAR_PX = 230  # the colour-bar column
 
 
 def quiet_vtk():
@@ -82,15 +82,16 @@ def render_plies(path, plies, scalar: str, label: str, *, clim=None, cmap="virid
         poly = ply.polydata()
         actor = plotter.add_mesh(poly, scalars=scalar, preference="point" if point_data else "cell", cmap=cmap,
                                  clim=clim, show_scalar_bar=False, annotations=annotations, **kw)
-        plotter.add_text(ply.name, position="upper_left", font_size=11)
+        plotter.add_text(ply.name, position="upper_left", font_size=13)
         _camera(plotter, view)
     if title:
         plotter.subplot(0, 0)
-        plotter.add_text(title, position="lower_left", font_size=9)
+        plotter.add_text(title, position="lower_left", font_size=10)
     plotter.subplot(0, n)
-    plotter.add_scalar_bar(title=_bar_title(label), mapper=actor.mapper, vertical=True, position_x=0.3,
-                           position_y=0.1, width=0.3, height=0.68, title_font_size=14, label_font_size=12,
-                           n_labels=0 if annotations else 5, fmt="%.3g")
+    # annotations are written left of the bar: move it right to leave them room
+    plotter.add_scalar_bar(title=_bar_title(label), mapper=actor.mapper, vertical=True,
+                           position_x=0.7 if annotations else 0.3, position_y=0.1, width=0.25, height=0.68,
+                           title_font_size=18, label_font_size=16, n_labels=0 if annotations else 5, fmt="%.3g")
     if n > 1:
         plotter.link_views(list(range(n)))
     plotter.screenshot(str(path))

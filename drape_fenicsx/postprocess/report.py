@@ -118,8 +118,8 @@ def render_figures(model, directory, stack, *, gap_threshold: float = 0.25, comp
                  clim=(-m, m), cmap="coolwarm", title=f"{head}transverse strain (family with the larger |E_t|)")
     render_plies(directory / files["flags"], plies, "transverse_flag", "flag", clim=(-1.5, 1.5),
                  cmap=["#3b4cc0", "#dddddd", "#b40426"], n_colors=3,
-                 annotations={-1.0: f"compression < {compression_threshold:g}", 0.0: "sound",
-                              1.0: f"gap > {gap_threshold:g}"}, title=f"{head}gap / compression flags")
+                 annotations={-1.0: f"compr. <{compression_threshold:g}", 0.0: "sound", 1.0: f"gap >{gap_threshold:g}"},
+                 title=f"{head}gap / compression flags")
     render_plies(directory / files["thickness"], plies, "thickness_mm", "thickness [mm]", cmap="viridis",
                  title=f"{head}thickness ({law} law)")
     if len(plies) > 1:
@@ -179,8 +179,8 @@ def draw_in_table(rows) -> str:
     for r in rows:
         for e in r.get("draw_in_edges", []):
             (x0, y0), (x1, y1) = e["start_mm"], e["end_mm"]
-            body.append([r["ply"], e["edge"], f"({x0:.0f}, {y0:.0f}) - ({x1:.0f}, {y1:.0f})", _fmt(e["max_mm"], "{:.2f}"),
-                         _fmt(e["mean_mm"], "{:.2f}")])
+            body.append([r["ply"], e["edge"], f"({x0:.0f}, {y0:.0f}) - ({x1:.0f}, {y1:.0f})",
+                         _fmt(e["max_mm"], "{:.2f}"), _fmt(e["mean_mm"], "{:.2f}")])
     return md_table(["ply", "edge", "from - to (reference, mm)", "max [mm]", "mean [mm]"], body)
 
 
