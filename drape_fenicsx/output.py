@@ -1,23 +1,27 @@
-"""Results folder: ParaView time series, CSV history, PNG picture, JSON summary.
+"""Results folder: formed plies (VTU/PVD/STL), VTX series, CSV history, figures, JSON summary.
 
 Layout of ``<directory>``:
   status.json          "running" while the run goes, then "complete" or "failed" (a run killed
                        by a signal stays "running": its pid and host are in the file)
-  fields_nodes.bp      VTX (ADIOS2) time series on the reference mesh: displacement,
-                       contact_pressure_MPa, shear_angle_nodal_deg, draw_in_mm
-  fields_cells.bp      VTX time series of cell fields: shear_angle_deg, fibre directions
+  plies/ply_<name>.pvd per ply, a time series of VTU files on the formed geometry with every
+                       output field (postprocess.series); ParaView, pyvista, meshio
+  structural/          ply_<name>.vtu / .stl (the formed plies at the end), structural.csv and
+                       the Abaqus include structural.inp (postprocess.export)
+  fields_nodes.bp      VTX (ADIOS2) time series on the flat reference mesh: displacement,
+                       contact_pressure_MPa, draw_in_mm (ParaView: ADIOS2VTXReader, then
+                       "Warp By Vector" with displacement; Python: the adios2 package)
+  fields_cells.bp      VTX time series of cell fields: shear_angle_deg
   history.csv          one row per converged increment (time, stroke, forces, Newton its)
-  shear_angle.png      final shear angle on the deformed blank (pyvista, off-screen)
-  summary.json         written last, only when the run completed
+  report.html / .md    the forming report with its figures (*.png) and report_summary.json
+  shear_angle.png      shear angle of every ply, one panel each
+  summary.json         written last, only when the run completed; wall_time_s covers the
+                       increments only, wall_time_startup_s / _postprocess_s / _total_s the rest
   checkpoints/         restart data every [output] checkpoint_every increments
                        (drape_fenicsx/checkpoint.py); interrupted_<k>/ the field series of
                        an interrupted run, kept aside by ``drape run --resume``
 A folder is complete only when status.json says so and summary.json exists; an
 interrupted or failed run never leaves a summary.json behind. Every small file is written
 to a temporary name and renamed (os.replace), so no file is ever half-written.
-
-ParaView: open fields_nodes.bp (ADIOS2VTXReader), apply "Warp By Vector" with
-``displacement`` to see the formed shape.
 """
 
 from __future__ import annotations
@@ -74,9 +78,10 @@ class ResultsWriter:
         if self.rank == 0:
             self.dir.mkdir(parents=True, exist_ok=True)
             (self.dir / "summary.json").unlink(missing_ok=True)  # first: nothing may look finished
-            for stale in ("history.csv", "shear_angle.png", "report.md", "report.html",
-                          "report_summary.json", "force_stroke.png"):
+            for stale in ("history.csv", "report.md", "report.html", "report_summary.json"):
                 (self.dir / stale).unlink(missing_ok=True)
+            for png in self.dir.glob("*.png"):  # the figures of an earlier run
+                png.unlink(missing_ok=True)
             for tmp in self.dir.glob("*.tmp*"):  # leftovers of a killed run
                 if tmp.is_file():
                     tmp.unlink(missing_ok=True)

@@ -465,6 +465,15 @@ def test_parallel_export_equals_serial():
             for key in ("shear_max_deg", "shear_mean_deg", "zeta_per_mm", "draw_in_max_mm", "draw_in_mean_mm",
                         "thickness_max_mm"):
                 assert p[key] == pytest.approx(s[key], rel=1e-10, abs=1e-14), key
+        import meshio
+
+        for name in ("bottom", "top"):  # the formed VTU: same nodes and cells in the same order
+            a, b = meshio.read(par["formed"][name]["vtu"]), meshio.read(ser["formed"][name]["vtu"])
+            np.testing.assert_array_equal(a.point_data["node_id"], b.point_data["node_id"])
+            np.testing.assert_array_equal(a.cells[0].data, b.cells[0].data)
+            np.testing.assert_allclose(a.points, b.points, atol=1e-12)
+            for key in ("shear_angle_deg", "thickness_mm"):
+                np.testing.assert_allclose(a.cell_data[key][0], b.cell_data[key][0], atol=1e-10)
     comm.barrier()
 
 

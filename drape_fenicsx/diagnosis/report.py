@@ -163,7 +163,7 @@ def markdown(d, figs: dict, title: str) -> str:
     L += ["", "## 3. Candidate terms (score test, projected off the calibrated parameters)", "",
           "| rank | candidate | LM | dof | p | p (Bonferroni) | reason |", "|---|---|---|---|---|---|---|"]
     for i, s in enumerate(v["ranking"], 1):
-        L.append(f"| {i} | {s['title']}{' (decoy)' if s['decoy'] else ''} | {s['LM']:.2f} | {s['dof']} | "
+        L.append(f"| {i} | {s['title']}{' (control term)' if s['decoy'] else ''} | {s['LM']:.2f} | {s['dof']} | "
                  f"{s['p']:.2g} | {s['p_bonferroni']:.2g} | {html.escape(s['reason'] or s['note'])} |")
     for rd in v["rounds"]:
         if rd["refits"]:
@@ -203,13 +203,8 @@ def write_report(d, directory, title: str = "Model discrepancy diagnosis", extra
     (out / "verdict.json").write_text(json.dumps(v, indent=1, default=_json_default))
     md = markdown(d, figs, title)
     (out / "report.md").write_text(md)
-    try:
-        import markdown as mdlib  # optional
+    from drape_fenicsx.postprocess.page import markdown_to_html  # the package's one HTML renderer
 
-        body = mdlib.markdown(md, extensions=["tables"])
-    except Exception:
-        body = "<pre>" + html.escape(md) + "</pre>" + "".join(f'<p><img src="{f}"></p>' for f in figs.values())
-    (out / "report.html").write_text(f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
-                                     f"</title></head><body>{body}</body></html>")
+    (out / "report.html").write_text(markdown_to_html(md, title))
     return {"verdict": str(out / "verdict.json"), "markdown": str(out / "report.md"), "html": str(out / "report.html"),
             "figures": v["figures"]}
