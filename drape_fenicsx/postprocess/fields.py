@@ -12,7 +12,8 @@ Kinematics (``drape_fenicsx.kinematics``; F the 3x2 tangent map, C = F^T F, E = 
 * deformed fibre directions d_i = F a_i / |F a_i| (unit 3-vectors, global axes);
 * transverse Green-Lagrange strain of family i: E_t,i = b_i . E b_i with b_i the reference
   in-plane unit vector perpendicular to a_i (``PlyKinematics.transverse_green_lagrange``).
-  Seed 000 sec. 5.2 reads E_t > +25 % as gaps between tows and E_t < -10 % as compressed
+  "Investigation and simulation of forming behaviour of preforms made by direct fibre
+  placement" (AniForm, sec. 5.2) reads E_t > +25 % as gaps between tows and E_t < -10 % as compressed
   (wrinkled) tows; both thresholds are parameters. Flags: +1 gap, -1 compression, 0 sound;
   the combined flag is +1 if either family gaps, else -1 if either is compressed. A UD ply
   has one family: its second direction is the material line perpendicular to the fibre
@@ -28,15 +29,16 @@ volume per reference area, Vf0 t0, is conserved - fibres neither stretch much no
 
 One more assumption closes it (``law``):
 
-* ``"compaction"`` (default, the assumption behind the area locking of seed 004 sec. 3): the
+* ``"compaction"`` (default, the assumption behind the area-locking function of "Prediction quality of
+  macroscopic forming simulation of non-crimp fabrics for aerospace applications", sec. 3): the
   ply keeps its nominal (cavity) thickness t0 while the in-plane compaction packs the fibres,
   Vf = Vf0 / J, until the maximum packing Vf_max = 0.907 (hexagonal packing pi/(2 sqrt 3),
-  seed 004) is reached; beyond it the ply thickens, t = t0 Vf0 / (J Vf_max). Where the area
+  as in that paper) is reached; beyond it the ply thickens, t = t0 Vf0 / (J Vf_max). Where the area
   grows (J > 1, gaps), Vf = Vf0 / J < Vf0 at t = t0 (a smeared estimate over tows and gaps).
 * ``"volume"``: the ply volume is conserved (incompressible ply, the analogue of a shell
   section Poisson ratio 0.5): t = t0 / J, Vf = Vf0. Vf_max is not used.
 
-Vf0 defaults to 0.6 (seed 004's value for the targeted cavity height) and is a parameter.
+Vf0 defaults to 0.6 (the non-crimp fabric paper's value for the targeted cavity height) and is a parameter.
 A pressure-dependent compaction law (e.g. Toll's p = k (Vf^n - Vf0^n)) is not implemented:
 the through-thickness pressure of inner plies is only known at the slave nodes of ply-ply
 contact.
@@ -57,7 +59,9 @@ is a slave of the nearest ply below, see ``drape_fenicsx.ply_contact``):
   than the distance (up to the lower ply's own stretch between the two points after the
   slip, which the net distance includes); slave nodes with no master below them at the
   start (beyond a smaller lower ply) have no net slip (``slip_defined`` = 0);
-* contact state per slave node, seed 003 Fig. 5 convention: -1 pressure (p > tol), +1 tension
+* contact state per slave node, in the convention of Fig. 5 of "Experimental and numerical
+  investigation of the contact behavior during FE forming simulation ... in wet compression
+  molding": -1 pressure (p > tol), +1 tension
   (p < -tol, adhesive laws such as ``Tack`` or ``CrossCoulombAdhesion``), 0 no contact. The
   pressure is the one ``PlyContact.record()`` stored at the last ``model.accept()``; nodes of
   the bottom ply (masters only) are 0.
@@ -76,7 +80,7 @@ from scipy.spatial import cKDTree
 from drape_fenicsx.postprocess.layers import (cache, dg0_space, function, layers_of, set_cell_values,
                                               set_node_values)
 
-VF_MAX = 0.907  # seed 004: maximum packing (hexagonal, pi / (2 sqrt 3) = 0.9069)
+VF_MAX = 0.907  # area-locking limit of the non-crimp fabric paper: hexagonal packing, pi / (2 sqrt 3)
 THICKNESS_LAWS = ("compaction", "volume")
 
 
@@ -342,7 +346,7 @@ def interply_slip(model) -> SlipFields:
 
 @dataclass
 class ContactState:
-    state: fem.Function  # -1 pressure, +1 tension, 0 no contact (seed 003 Fig. 5)
+    state: fem.Function  # -1 pressure, +1 tension, 0 no contact (wet compression moulding paper, Fig. 5)
     pressure: fem.Function  # MPa, > 0 compressive, < 0 tensile
 
 

@@ -1,13 +1,14 @@
-"""Wrinkling parameter zeta of seed 001 sec. 6.2.1: the ply's curvature against the tool's.
+"""Wrinkling parameter zeta: the ply's curvature against the tool's.
 
-Seed 001 (after Haanappel and Dong & Wang) compares the local curvature of the formed
-composite with the curvature of the tooling at every node, averages the nodal differences
-over each element and weights the elements with their area:
+The study of UD prepreg preforming under a vacuum membrane (report "Preforming process
+simulation", sec. 6.2.1, after Haanappel and Dong & Wang) compares the local curvature of
+the formed composite with the curvature of the tooling at every node, averages the nodal
+differences over each element and weights the elements with their area:
 
     zeta = (1/A) sum_i A_i K_i^E,     K_i^E = mean over the element's nodes of |K_ply - K_tool|,
 
 with the *modified mean curvature* K = (|k_I| + |k_II|)/2 (non-zero at a saddle, where the
-mean curvature vanishes). zeta has units 1/mm; seed 001 Fig. 24 reads 0.0068 for a wrinkled
+mean curvature vanishes). zeta has units 1/mm; that report's Fig. 24 reads 0.0068 for a wrinkled
 and 0.0003 for a well-draped blank. A_i is the deformed element area by default.
 
 Ply principal curvatures. The nodal curvature tensor b_ab (second fundamental form in the
@@ -125,7 +126,7 @@ def principal_curvatures(kappa: np.ndarray, C: np.ndarray) -> np.ndarray:
 
 
 def modified_mean_curvature(k: np.ndarray) -> np.ndarray:
-    """K = (|k_I| + |k_II|)/2 (seed 001 sec. 6.2.1, after Dong and Wang)."""
+    """K = (|k_I| + |k_II|)/2 (after Dong and Wang)."""
     return 0.5 * np.abs(k).sum(axis=-1)
 
 
