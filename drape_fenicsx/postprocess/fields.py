@@ -12,7 +12,8 @@ Kinematics (``drape_fenicsx.kinematics``; F the 3x2 tangent map, C = F^T F, E = 
 * deformed fibre directions d_i = F a_i / |F a_i| (unit 3-vectors, global axes);
 * transverse Green-Lagrange strain of family i: E_t,i = b_i . E b_i with b_i the reference
   in-plane unit vector perpendicular to a_i (``PlyKinematics.transverse_green_lagrange``).
-  Seed 000 sec. 5.2 reads E_t > +25 % as gaps between tows and E_t < -10 % as compressed
+  "Investigation and simulation of forming behaviour of preforms made by direct fibre
+  placement" (AniForm, sec. 5.2) reads E_t > +25 % as gaps between tows and E_t < -10 % as compressed
   (wrinkled) tows; both thresholds are parameters. Flags: +1 gap, -1 compression, 0 sound;
   the combined flag is +1 if either family gaps, else -1 if either is compressed. A UD ply
   has one family: its second direction is the material line perpendicular to the fibre
@@ -28,15 +29,16 @@ volume per reference area, Vf0 t0, is conserved - fibres neither stretch much no
 
 One more assumption closes it (``law``):
 
-* ``"compaction"`` (default, the assumption behind the area locking of seed 004 sec. 3): the
+* ``"compaction"`` (default, the assumption behind the area-locking function of "Prediction quality of
+  macroscopic forming simulation of non-crimp fabrics for aerospace applications", sec. 3): the
   ply keeps its nominal (cavity) thickness t0 while the in-plane compaction packs the fibres,
   Vf = Vf0 / J, until the maximum packing Vf_max = 0.907 (hexagonal packing pi/(2 sqrt 3),
-  seed 004) is reached; beyond it the ply thickens, t = t0 Vf0 / (J Vf_max). Where the area
+  as in that paper) is reached; beyond it the ply thickens, t = t0 Vf0 / (J Vf_max). Where the area
   grows (J > 1, gaps), Vf = Vf0 / J < Vf0 at t = t0 (a smeared estimate over tows and gaps).
 * ``"volume"``: the ply volume is conserved (incompressible ply, the analogue of a shell
   section Poisson ratio 0.5): t = t0 / J, Vf = Vf0. Vf_max is not used.
 
-Vf0 defaults to 0.6 (seed 004's value for the targeted cavity height) and is a parameter.
+Vf0 defaults to 0.6 (the non-crimp fabric paper's value for the targeted cavity height) and is a parameter.
 A pressure-dependent compaction law (e.g. Toll's p = k (Vf^n - Vf0^n)) is not implemented:
 the through-thickness pressure of inner plies is only known at the slave nodes of ply-ply
 contact.
@@ -44,15 +46,22 @@ contact.
 Inter-ply slip and contact state (stacks with ``model.ply_contact``; every node of ply k > 0
 is a slave of the nearest ply below, see ``drape_fenicsx.ply_contact``):
 
-* accumulated slip: ``PlyContact.slip_accumulated``, the sum of |tangential increment| over
-  the accepted increments (path length, mm);
-* net slip: the tangential distance, now, between the slave node and the master material
-  point that lay under it in the flat reference stack: x_m(t) = sum_j xi_j x_j(t) on the
-  master triangle found once in the reference configuration, d = x_s - x_m,
-  net = |d - (d.n) n| with n the current normal of that triangle (mm). Slave nodes with no
-  master below them at the start (beyond a smaller lower ply) have no net slip
-  (``slip_defined`` = 0);
-* contact state per slave node, seed 003 Fig. 5 convention: -1 pressure (p > tol), +1 tension
+* accumulated slip: ``PlyContact.slip_accumulated``, the path length (mm) of the sliding of
+  the two faces in contact, summed over the accepted increments: the slave's lower face
+  against the master's upper face at the point under it (``PlyContact.interface_slip_increment``;
+  the turn of the offset between the mid-surfaces where the stack bends is not slip);
+* net slip: the distance, now, between the point of the lower ply under the slave node and
+  the lower ply's material point that lay under it in the flat reference stack (mm):
+  x_m0(t) = sum_j xi_j x_j(t) on the master triangle found once in the reference, x_m(t)
+  the slave's projection on the master triangle it is paired with now (on the plane of the
+  initial triangle if it is not paired), net = |d - (d.n) n|, d = x_m - x_m0, n the normal
+  there. Both figures follow the same point over the lower ply, so the path is never shorter
+  than the distance (up to the lower ply's own stretch between the two points after the
+  slip, which the net distance includes); slave nodes with no master below them at the
+  start (beyond a smaller lower ply) have no net slip (``slip_defined`` = 0);
+* contact state per slave node, in the convention of Fig. 5 of "Experimental and numerical
+  investigation of the contact behavior during FE forming simulation ... in wet compression
+  molding": -1 pressure (p > tol), +1 tension
   (p < -tol, adhesive laws such as ``Tack`` or ``CrossCoulombAdhesion``), 0 no contact. The
   pressure is the one ``PlyContact.record()`` stored at the last ``model.accept()``; nodes of
   the bottom ply (masters only) are 0.
@@ -71,7 +80,7 @@ from scipy.spatial import cKDTree
 from drape_fenicsx.postprocess.layers import (cache, dg0_space, function, layers_of, set_cell_values,
                                               set_node_values)
 
-VF_MAX = 0.907  # seed 004: maximum packing (hexagonal, pi / (2 sqrt 3) = 0.9069)
+VF_MAX = 0.907  # area-locking limit of the non-crimp fabric paper: hexagonal packing, pi / (2 sqrt 3)
 THICKNESS_LAWS = ("compaction", "volume")
 
 
@@ -290,6 +299,8 @@ def _barycentric_2d(p, T):
 
 def net_slip_values(model) -> tuple[np.ndarray, np.ndarray]:
     """(net slip (owned nodes), defined mask (owned nodes)) at the current displacement."""
+    from drape_fenicsx.ply_contact import _project
+
     lv = layers_of(model)
     net = np.zeros(lv.n_nodes)
     defined = np.zeros(lv.n_nodes, dtype=bool)
@@ -301,11 +312,17 @@ def net_slip_values(model) -> tuple[np.ndarray, np.ndarray]:
     Xc = pc.X_ref + U
     ok = tri[:, 0] >= 0
     sl = pc.slaves[ok]
-    Pm = Xc[tri[ok]]  # (n, 3, 3)
-    xm = np.einsum("ni,nij->nj", xi[ok], Pm)
-    nrm = np.cross(Pm[:, 1] - Pm[:, 0], Pm[:, 2] - Pm[:, 0])
+    P0 = Xc[tri[ok]]  # (n, 3, 3): the initial master triangle, now
+    xm0 = np.einsum("ni,nij->nj", xi[ok], P0)
+    xs = Xc[pc.global_nodes[sl]]
+    nrm = np.cross(P0[:, 1] - P0[:, 0], P0[:, 2] - P0[:, 0])
     nrm /= np.linalg.norm(nrm, axis=1)[:, None]
-    d = Xc[pc.global_nodes[sl]] - xm
+    xm = xs - ((xs - xm0) * nrm).sum(1)[:, None] * nrm  # not paired: on the initial triangle's plane
+    if pc.pairs is not None:
+        paired = pc.pairs[ok] >= 0
+        P = Xc[pc.tri[pc.pairs[ok][paired]]]
+        _, nrm[paired], xm[paired], _ = _project(xs[paired], P, P)
+    d = xm - xm0
     dt = d - (d * nrm).sum(1)[:, None] * nrm
     net[sl] = np.linalg.norm(dt, axis=1)
     defined[sl] = True
@@ -329,7 +346,7 @@ def interply_slip(model) -> SlipFields:
 
 @dataclass
 class ContactState:
-    state: fem.Function  # -1 pressure, +1 tension, 0 no contact (seed 003 Fig. 5)
+    state: fem.Function  # -1 pressure, +1 tension, 0 no contact (wet compression moulding paper, Fig. 5)
     pressure: fem.Function  # MPa, > 0 compressive, < 0 tensile
 
 
