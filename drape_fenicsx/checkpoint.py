@@ -18,7 +18,9 @@ Format (own, no extra dependency): ``<results>/checkpoints/inc_<n>/``
     manifest.json   scalars per owner + list of rank files; written last, atomically
                     (rename): a checkpoint exists only when its manifest does
 
-Only the two newest complete checkpoints are kept.
+Only the two newest complete checkpoints are kept; a resume takes the newest one that is
+intact (``verify``: every rank file's CRCs), so a checkpoint truncated by a full disk or a
+crash falls back to the previous one.
 """
 
 from __future__ import annotations
@@ -63,22 +65,61 @@ def checkpoint_dir(results_dir) -> Path:
     return Path(results_dir) / "checkpoints"
 
 
-def latest(results_dir) -> Path | None:
-    """Newest complete checkpoint (one with a manifest and all its rank files), or None."""
+def verify(d: Path) -> str | None:
+    """Why checkpoint ``d`` cannot be read (None: complete and intact): a manifest that parses,
+    and every rank file a zip archive whose CRCs match (a truncated or corrupt file fails)."""
+    import zipfile
+
+    man = d / "manifest.json"
+    if not man.is_file():
+        return "no manifest (not complete)"
+    try:
+        meta = json.loads(man.read_text(encoding="utf-8"))
+        files = list(meta["rank_files"])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        return f"unreadable manifest ({err})"
+    for f in files:
+        try:
+            with zipfile.ZipFile(d / f) as z:
+                bad = z.testzip()
+            if bad is not None:
+                return f"{f}: corrupt entry {bad}"
+        except (OSError, zipfile.BadZipFile, EOFError, ValueError) as err:
+            return f"{f}: {err}"
+    return None
+
+
+def latest(results_dir, report=None) -> Path | None:
+    """Newest complete and intact checkpoint, or None. A corrupt or truncated newer one is
+    skipped (``report(message)`` is told which and why) and the previous one is used."""
     root = checkpoint_dir(results_dir)
     if not root.is_dir():
         return None
     for d in sorted(root.glob("inc_*"), reverse=True):
-        man = d / "manifest.json"
-        if not man.is_file():
+        if not (d / "manifest.json").is_file():
             continue
-        try:
-            meta = json.loads(man.read_text())
-        except (OSError, json.JSONDecodeError):
-            continue
-        if all((d / f).is_file() for f in meta.get("rank_files", [])):
+        why = verify(d)
+        if why is None:
             return d
+        if report is not None:
+            report(f"checkpoint {d} skipped: {why}; trying the previous one")
     return None
+
+
+def check_case(directory, digest: str | None, case_file=None):
+    """CaseError if checkpoint ``directory`` was written by another case or format (before any
+    file of the results folder is moved)."""
+    from drape_fenicsx.errors import CaseError
+
+    d = Path(directory)
+    meta = json.loads((d / "manifest.json").read_text(encoding="utf-8"))
+    if meta.get("format") != FORMAT:
+        raise CaseError(case_file, "--resume", f"checkpoint {d} has format {meta.get('format')}",
+                        f"format {FORMAT} (written by this version)")
+    if digest is not None and meta.get("case_digest") not in (None, digest):
+        raise CaseError(case_file, "--resume", f"the case changed since checkpoint {d} was written",
+                        "the same case as the interrupted run (only [output] and [solver] may change)")
+    return meta
 
 
 # ---------------------------------------------------------------------------- who holds state
@@ -94,14 +135,18 @@ def owners(sim):
 
 
 def write(sim, results_dir, wall_time_s: float, digest: str | None = None) -> Path:
-    """Write a checkpoint of the current (accepted) state (collective)."""
+    """Write a checkpoint of the current (accepted) state (collective; an I/O error on any rank
+    is raised on every rank, and the half-written checkpoint has no manifest)."""
+    from drape_fenicsx.faults import on_every_rank, on_rank0
+
     comm = sim.comm
     root = checkpoint_dir(results_dir)
     d = root / f"inc_{sim.increments:06d}"
-    if comm.rank == 0:
+
+    def prepare():
         shutil.rmtree(d, ignore_errors=True)  # a half-written one of an earlier attempt
         d.mkdir(parents=True, exist_ok=True)
-    comm.barrier()
+    on_rank0(comm, prepare)
     arrays, scalars, unset = {}, {}, []
     keys_cache = {}
     for owner, obj in owners(sim):
@@ -118,17 +163,20 @@ def write(sim, results_dir, wall_time_s: float, digest: str | None = None) -> Pa
             arrays[f"{owner}/{name}"] = np.ascontiguousarray(np.asarray(values)[:n_owned])
             arrays[f"{owner}/{name}@keys"] = keys[:n_owned]
     fname = f"rank{comm.rank:04d}.npz"
-    tmp = d / (fname + ".tmp.npz")
-    np.savez(tmp, **arrays)
-    with open(tmp, "rb") as f:  # on disk before the manifest says the checkpoint exists
-        os.fsync(f.fileno())
-    os.replace(tmp, d / fname)
-    comm.barrier()
-    if comm.rank == 0:
+
+    def write_rank_file():
+        tmp = d / (fname + ".tmp.npz")
+        np.savez(tmp, **arrays)
+        with open(tmp, "rb") as f:  # on disk before the manifest says the checkpoint exists
+            os.fsync(f.fileno())
+        os.replace(tmp, d / fname)
+    on_every_rank(comm, write_rank_file)
+
+    def write_manifest():
         meta = {"format": FORMAT, "ranks": comm.size, "rank_files": [f"rank{r:04d}.npz" for r in range(comm.size)],
                 "case_digest": digest, "wall_time_s": wall_time_s, "state": scalars, "unset": unset}
         tmp = d / "manifest.json.tmp"
-        with open(tmp, "w") as f:
+        with open(tmp, "w", encoding="utf-8") as f:
             json.dump(meta, f, indent=1, default=_json_default)
             f.flush()
             os.fsync(f.fileno())
@@ -136,7 +184,7 @@ def write(sim, results_dir, wall_time_s: float, digest: str | None = None) -> Pa
         complete = sorted(p for p in root.glob("inc_*") if (p / "manifest.json").is_file())
         for old in complete[:-KEEP]:
             shutil.rmtree(old, ignore_errors=True)
-    comm.barrier()
+    on_rank0(comm, write_manifest)
     return d
 
 
@@ -145,13 +193,7 @@ def read(sim, directory, digest: str | None = None, case_file=None) -> dict:
     from drape_fenicsx.errors import CaseError
 
     d = Path(directory)
-    meta = json.loads((d / "manifest.json").read_text())
-    if meta.get("format") != FORMAT:
-        raise CaseError(case_file, "--resume", f"checkpoint {d} has format {meta.get('format')}",
-                        f"format {FORMAT} (written by this version)")
-    if digest is not None and meta.get("case_digest") not in (None, digest):
-        raise CaseError(case_file, "--resume", f"the case changed since checkpoint {d} was written",
-                        "the same case as the interrupted run (only [output] and [solver] may change)")
+    meta = check_case(d, digest, case_file)
     files = [np.load(d / f) for f in meta["rank_files"]]
     unset = set(meta.get("unset", ()))
     restored = []

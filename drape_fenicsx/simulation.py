@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+import sys
 import time
 
 import numpy as np
 from mpi4py import MPI
 
+from drape_fenicsx import faults
 from drape_fenicsx.errors import ConvergenceError
 from drape_fenicsx.output import ResultsWriter, git_commit, versions, wall_time_breakdown
 from drape_fenicsx.stepping import IncrementControl
@@ -45,6 +47,13 @@ class Simulation:
     stroke_tool: name of the tool whose travel is the "stroke" (the punch).
     on_accept: callables ``f(simulation)`` run after every accepted increment, once it is
     recorded in ``history`` (monitors, e.g. ``rates.SlipRateMonitor``); append to the list.
+
+    Interrupts: ``run`` holds SIGINT / SIGTERM (``faults.StopSignals``: they only set a flag)
+    and asks ``stop_requested()`` at every increment boundary; when a rank got a signal,
+    ``interrupt(signum, wall0)`` writes a checkpoint, marks the folder ``interrupted`` and raises
+    ``faults.Interrupted`` on every rank. A subclass with a loop of its own (explicit
+    dynamics) does the same: ``with self.stop_signals():`` around its loop, and at each of its
+    step boundaries ``if (sig := self.stop_requested()): self.interrupt(sig, wall0)``.
     """
 
     def __init__(self, model, solver, control: IncrementControl, output_dir=None, stroke_tool=None,
@@ -54,6 +63,7 @@ class Simulation:
         self.comm = model.comm
         self.stroke_tool = stroke_tool
         self.progress = progress and self.comm.rank == 0
+        self._plain_log = False
         self.output_every = output_every
         self.png = png
         self.case_file = case_file
@@ -80,14 +90,22 @@ class Simulation:
             from drape_fenicsx import checkpoint
             from drape_fenicsx.errors import CaseError
 
-            self._resume_from = checkpoint.latest(output_dir)  # every rank sees the same files
+            def newest():
+                return checkpoint.latest(output_dir, report=lambda m: print(f"drape: {m}", file=sys.stderr))
+            self._resume_from = faults.on_rank0(self.comm, newest)  # (one reading, the same on every rank)
             if self._resume_from is None:
                 raise CaseError(case_file, "--resume", f"no complete checkpoint in {output_dir}/checkpoints",
                                 "a results folder of a run with [output] checkpoint_every > 0 that wrote one")
         if output_dir is not None:
             self.writer = ResultsWriter(output_dir, self.comm,
                                         [model.ply.u, model.contact_pressure, self.draw_in.field],
-                                        [model.shear_angle_deg], write_vtx=vtx, resume=self.resume)
+                                        [model.shear_angle_deg], write_vtx=vtx, resume=self.resume,
+                                        before_moving=self._check_resume_case if self.resume else None)
+
+    def _check_resume_case(self):
+        from drape_fenicsx import checkpoint
+
+        checkpoint.check_case(self._resume_from, self.case_digest, self.case_file)
 
     def _tool(self, name):
         return self.model.term(f"tool.{name}")
@@ -167,8 +185,36 @@ class Simulation:
     def write_checkpoint(self, wall0):
         from drape_fenicsx import checkpoint
 
-        checkpoint.write(self, self.writer.dir, self._wall_before + time.perf_counter() - wall0, self.case_digest)
+        self.writer.check_space(extra_bytes=2 * self.writer.bytes_per_output)
+        d = checkpoint.write(self, self.writer.dir, self._wall_before + time.perf_counter() - wall0,
+                             self.case_digest)
         self.checkpoints_written += 1
+        return d
+
+    # ------------------------------------------------------------------ interrupts
+    def stop_signals(self):
+        """Context manager: SIGINT / SIGTERM set the stop flag (``faults.StopSignals``)."""
+        return faults.StopSignals()
+
+    def stop_requested(self) -> int:
+        """The signal number (SIGINT / SIGTERM) a rank received, agreed by every rank; 0: go on.
+
+        Collective (one all-reduce): call it at every increment boundary of every rank."""
+        return faults.stop_requested(self.comm)
+
+    def interrupt(self, signum: int, wall0: float):
+        """Stop at this increment boundary (collective): checkpoint, status ``interrupted``,
+        ``faults.Interrupted`` raised on every rank (exit code 128 + signum)."""
+        import signal as _signal
+
+        name = _signal.Signals(signum).name
+        ckpt = None
+        if self.writer is not None:
+            ckpt = self.write_checkpoint(wall0)
+            self.writer.interrupted(signum, self.model.time, ckpt, increments=self.increments)
+        where = f"; checkpoint {ckpt}, continue with drape run CASE --resume" if ckpt is not None else ""
+        raise faults.Interrupted(signum, f"{name} received: stopped at t = {self.model.time:.6g} s after "
+                                         f"{self.increments} increments{where}")
 
     def run(self) -> dict:
         wall0 = time.perf_counter()
@@ -183,52 +229,23 @@ class Simulation:
                 self.writer.fail(str(err), m.time)
             raise
         bar = None
-        if self.progress:
+        self._plain_log = self.progress and not sys.stdout.isatty()  # one line per increment
+        if self.progress and not self._plain_log:
             from tqdm import tqdm
             bar = tqdm(total=c.t_end, initial=m.time, unit="s", desc=self.title, bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} s "
                        "[{elapsed}<{remaining}] {postfix}")
         self._activate(m.time)
-        self.write_fields()
         t = m.time
         try:
-            while not c.done(t):
-                dt = c.next_dt(t)
-                t_next_stage = next((a for a, _ in self.activations if a > t + 1e-12), None)
-                if t_next_stage is not None and t + dt > t_next_stage:
-                    dt = t_next_stage - t  # a stage starts exactly at an increment boundary
-                m.set_increment(t + dt, dt)
-                ok, its, reason = self.solver.solve()
-                if not ok:
-                    m.reject()
-                    try:
-                        c.failed(t, dt)
-                    except ConvergenceError as err:
-                        cause = self.solver.last_domain_error
-                        msg = f"{err} Last problem seen: {cause}" if cause else str(err)
-                        msg += f" ({self.increments} increments converged"
-                        msg += f"; results in {self.writer.dir})" if self.writer is not None else ")"
-                        raise ConvergenceError(msg) from None
-                    continue
-                m.accept()
-                t = m.time
-                self._activate(t)
-                c.converged(its)
-                self.increments += 1
-                row = self.record(its, dt)
-                for observer in self.on_accept:
-                    observer(self)
-                if self.increments % self.output_every == 0 or c.done(t):
-                    self.write_fields()
-                if (self.checkpoint_every and self.writer is not None and not c.done(t)
-                        and self.increments % self.checkpoint_every == 0):
-                    self.write_checkpoint(wall0)
-                if bar is not None:
-                    bar.update(dt)
-                    bar.set_postfix_str(f"stroke {row['stroke_mm']:.1f} mm, Newton {its}")
-        except ConvergenceError as err:
+            with self.stop_signals():
+                self.write_fields()
+                self._loop(wall0, bar)
+            t = m.time
+        except (ConvergenceError, faults.Interrupted) as err:
             if bar is not None:
                 bar.close()
-            if self.writer is not None:
+            if isinstance(err, ConvergenceError) and self.writer is not None:
+                t = m.time
                 self.write_fields()
                 self.finish_outputs()  # the last converged state is still worth a report
                 self.writer.fail(str(err), t, increments=self.increments)
@@ -237,7 +254,7 @@ class Simulation:
             if bar is not None:
                 bar.close()
             if self.writer is not None:
-                self.writer.fail(f"{type(err).__name__}: {err}", t, collective=False, increments=self.increments)
+                self.writer.fail(f"{type(err).__name__}: {err}", m.time, collective=False, increments=self.increments)
             raise
         if bar is not None:
             bar.close()
@@ -252,6 +269,59 @@ class Simulation:
         if self.writer is not None:
             self.writer.finish(summary)
         return summary
+
+    def _loop(self, wall0, bar):
+        """The increments from the current time to the end of the stroke."""
+        m, c = self.model, self.control
+        t = m.time
+        while not c.done(t):
+            sig = self.stop_requested()  # an increment boundary: the ranks agree on a signal
+            if sig:
+                self.interrupt(sig, wall0)
+            dt = c.next_dt(t)
+            t_next_stage = next((a for a, _ in self.activations if a > t + 1e-12), None)
+            if t_next_stage is not None and t + dt > t_next_stage:
+                dt = t_next_stage - t  # a stage starts exactly at an increment boundary
+            m.set_increment(t + dt, dt)
+            ok, its, reason = self.solver.solve()
+            if not ok:
+                m.reject()
+                try:
+                    c.failed(t, dt)
+                except ConvergenceError as err:
+                    cause = self.solver.last_domain_error
+                    msg = f"{err} Last problem seen: {cause}" if cause else str(err)
+                    msg += f" ({self.increments} increments converged"
+                    msg += f"; results in {self.writer.dir})" if self.writer is not None else ")"
+                    raise ConvergenceError(msg) from None
+                continue
+            m.accept()
+            t = m.time
+            self._activate(t)
+            c.converged(its)
+            self.increments += 1
+            row = self.record(its, dt)
+            for observer in self.on_accept:
+                observer(self)
+            if self.increments % self.output_every == 0 or c.done(t):
+                self.write_fields()
+            if (self.checkpoint_every and self.writer is not None and not c.done(t)
+                    and self.increments % self.checkpoint_every == 0):
+                self.write_checkpoint(wall0)
+            if bar is not None:
+                bar.update(dt)
+                bar.set_postfix_str(f"stroke {row['stroke_mm']:.1f} mm, Newton {its}")
+            elif self._plain_log:
+                print(self.log_line(row), flush=True)
+
+    def log_line(self, row) -> str:
+        """The plain progress line of an accepted increment (written when stdout is not a terminal)."""
+        forces = ", ".join(f"{k[:-8]} {row[k]:.4g} N" for k in row if k.endswith("_force_N")
+                           and not k.startswith(("damping", "inertia")))
+        return (f"increment {self.increments}: t = {row['time_s']:.5g} s (dt {row['dt_s']:.3g} s), "
+                f"stroke {row['stroke_mm']:.2f} mm, Newton {row['newton_iterations']}, "
+                f"max shear {row['max_shear_angle_deg']:.1f} deg" + (f", {forces}" if forces else "")
+                + (f", {self.control.total_cutbacks} cut-backs" if self.control.total_cutbacks else ""))
 
     def _activate(self, t):
         if not self.activations:

@@ -200,6 +200,20 @@ def validate(model, data, prefix: str = "", file=None, context: dict | None = No
 
 
 
+def resolve_path(name: str, case_file) -> str:
+    """The one rule for paths inside a case file: absolute, or relative to the case file's folder
+    (the working directory for a case without a file)."""
+    p = Path(name).expanduser()
+    if p.is_absolute() or case_file is None:
+        return str(p)
+    return str(Path(case_file).resolve().parent / p)
+
+
+def context_file(info):
+    """The case file of a validation (``validate(..., context={"file": ...})``), or None."""
+    return (info.context or {}).get("file") if info is not None else None
+
+
 def read_toml(path) -> tuple[str, dict]:
     """(file name, parsed table) of a TOML input file; CaseError if missing or malformed."""
     path = Path(path)

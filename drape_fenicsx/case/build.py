@@ -115,10 +115,16 @@ def build_control(case: Case):
     return IncrementControl(t_end, s.initial_increment_s, s.min_increment_s, s.max_increment_s)
 
 
+def default_results_dir(case: Case) -> Path:
+    """results/<name> next to the case file (the working directory for a case without a file)."""
+    base = Path(case.file).resolve().parent if case.file else Path.cwd()
+    return base / "results" / case.name
+
+
 def build_simulation(case: Case, comm=MPI.COMM_WORLD, *, output_dir=None, write: bool = True, progress: bool = True,
                      resume: bool = False, per_ply: bool = True, blank=None, tools=None, materials=None, extras=()):
     """The run of ``case``: results in ``output_dir`` (default ``[output] directory`` or
-    results/<name>; ``write=False``: none), ``resume`` from its last checkpoint. ``blank``,
+    results/<name> next to the case file; ``write=False``: none), ``resume`` from its last checkpoint. ``blank``,
     ``tools``, ``materials``: built objects replacing those steps; ``extras``: process add-ons of
     the model (module docstring)."""
     from drape_fenicsx.checkpoint import case_digest
@@ -129,7 +135,7 @@ def build_simulation(case: Case, comm=MPI.COMM_WORLD, *, output_dir=None, write:
     model = build_model(case, blank, tools, extras)
     out = None
     if write:
-        out = output_dir or case.output.directory or str(Path("results") / case.name)
+        out = output_dir or case.output.directory or str(default_results_dir(case))
     return Simulation(model, build_solver(case, model), build_control(case), output_dir=out,
                       stroke_tool=case.process.stroke_tool, progress=progress, output_every=case.output.every,
                       png=case.output.png, vtx=case.output.vtx, case_file=case.file, title=case.name,
@@ -137,11 +143,16 @@ def build_simulation(case: Case, comm=MPI.COMM_WORLD, *, output_dir=None, write:
                       checkpoint_every=case.output.checkpoint_every, resume=resume, case_digest=case_digest(case))
 
 
-def run_case_file(path, comm=MPI.COMM_WORLD, output_dir=None, progress=True, resume=False) -> dict:
-    """Run a case file; resume=True continues from the last complete checkpoint of its results."""
-    from drape_fenicsx.case.loader import load_case
-
-    sim = build_simulation(load_case(path), comm, output_dir=output_dir, progress=progress, resume=resume)
+def run_case(case: Case, comm=MPI.COMM_WORLD, output_dir=None, progress=True, resume=False) -> dict:
+    """Run a validated case; resume=True continues from the last complete checkpoint of its results."""
+    sim = build_simulation(case, comm, output_dir=output_dir, progress=progress, resume=resume)
     summary = sim.run()
     summary["results_directory"] = str(sim.writer.dir) if sim.writer else None
     return summary
+
+
+def run_case_file(path, comm=MPI.COMM_WORLD, output_dir=None, progress=True, resume=False) -> dict:
+    """Run a case file (``run_case`` of ``load_case(path)``)."""
+    from drape_fenicsx.case.loader import load_case
+
+    return run_case(load_case(path), comm, output_dir, progress, resume)

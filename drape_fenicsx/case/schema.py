@@ -13,7 +13,7 @@ from typing import Literal
 
 from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
-from drape_fenicsx.case.base import UNITS, Point2, Strict, TableSpec, Vec3, allowed
+from drape_fenicsx.case.base import UNITS, Point2, Strict, TableSpec, Vec3, allowed, context_file, resolve_path
 from drape_fenicsx.case.interfaces import InterfaceSpec
 from drape_fenicsx.case.materials import MaterialSpec
 from drape_fenicsx.case.shapes import ShapeSpec
@@ -205,16 +205,22 @@ class SolverSpec(Strict):
 
 
 class OutputSpec(Strict):
-    directory: str | None = Field(None, **allowed("path; default results/<name>"))
+    directory: str | None = Field(None, **allowed("path relative to the case file; default results/<name> next to it"))
     every: int = Field(1, ge=1, **allowed("integer >= 1 (increments between field outputs)"))
     checkpoint_every: int = Field(0, ge=0, le=1_000_000,
                                   **allowed("integer >= 0 (increments between restart checkpoints; 0 = none)"))
     png: bool = True
     vtx: bool = True
 
+    @field_validator("directory")
+    @classmethod
+    def _relative_to_case(cls, v, info: ValidationInfo):
+        return None if v is None else resolve_path(v, context_file(info))
+
 
 class Case(Strict):
-    name: str = Field("case", min_length=1)
+    name: str = Field("case", min_length=1, max_length=200,
+                      **allowed("a folder name: no path separators (/ \\), not '.' or '..', no control characters"))
     units: Literal["mm-N-s-MPa-degC"] = UNITS
     mesh: MeshSpec
     materials: dict[str, MaterialSpec]
@@ -228,6 +234,15 @@ class Case(Strict):
 
     # the file the case was read from (relative paths of the case resolve against it)
     _file: str | None = PrivateAttr(None)
+
+    @field_validator("name")
+    @classmethod
+    def _folder_name(cls, v):
+        # the name is the default results folder results/<name>: it must stay inside results/
+        if any(c in v for c in "/\\") or v.strip() in (".", "..") or any(ord(c) < 32 for c in v) or v != v.strip():
+            raise ValueError(f"{v!r} is not a folder name (no / or \\, not . or .., no control characters or "
+                             "leading / trailing spaces)")
+        return v
 
     @property
     def file(self) -> str | None:

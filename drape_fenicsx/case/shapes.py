@@ -9,7 +9,7 @@ Every shape takes an ``offset_mm`` translation. Examples (TOML, inside a ``[[too
     shape = { type = "sphere", center_mm = [0, 0, 50.6], radius_mm = 50 }
     shape = { type = "double_dome", center_mm = [0, 0, 52], dome_radius_mm = 50,
               dome_spacing_mm = 150, saddle_radius_mm = 145, extrude = "up" }
-    shape = { type = "stl", file = "tools/punch.stl", flip = false, scale_to_mm = 1.0 }
+    shape = { type = "stl", file = "tools/punch.stl", flip = false, scale_to_mm = 1.0 }  # relative to the case file
 
     [tools.shape]              # a die: block minus the dilated punch, rounded edge
     type = "round_difference"
@@ -28,9 +28,9 @@ import math
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from drape_fenicsx.case.base import Strict, Vec3, allowed, tagged
+from drape_fenicsx.case.base import Strict, Vec3, allowed, context_file, resolve_path, tagged
 
 
 def _nonzero(v, name):
@@ -244,10 +244,15 @@ class StlSpec(_Shape):
     scale_to_mm: float = Field(1.0, gt=0, **allowed("> 0 (file units -> mm, e.g. 1000 for metres)"))
     exact_within_mm: float = Field(5.0, gt=0, **allowed("> 0 mm (exact closest-point search band)"))
 
+    @field_validator("file")
+    @classmethod
+    def _relative_to_case(cls, v, info: ValidationInfo):
+        return resolve_path(v, context_file(info))  # the one rule: relative to the case file
+
     @model_validator(mode="after")
     def _check(self):
         if not Path(self.file).is_file():
-            raise ValueError(f"STL file {self.file!r} not found (paths are relative to the working directory)")
+            raise ValueError(f"STL file {self.file!r} not found (a relative path is relative to the case file)")
         # read and check the surface now, identically on every rank (a clean error, not a failure
         # half-way through building the run)
         from drape_fenicsx.tooling.mesh_tool import TriangulatedShape

@@ -319,11 +319,13 @@ def export_structural(model, directory, basename: str = "structural", materials:
     lv = layers_of(model)
     table = element_table(model, vf0=vf0, vf_max=vf_max, law=law)
     paths = {"csv": directory / f"{basename}.csv", "inp": directory / f"{basename}.inp"}
-    if lv.comm.rank == 0:
+    from drape_fenicsx.faults import on_rank0
+
+    def write():
         directory.mkdir(parents=True, exist_ok=True)
         write_csv(table, paths["csv"])
         write_abaqus(table, paths["inp"], materials=materials, section=section)
-    lv.comm.barrier()
+    on_rank0(lv.comm, write)  # an I/O error on rank 0 is raised on every rank
     if formed:
         paths["formed"] = write_formed(model, directory, field_options={"vf0": vf0, "vf_max": vf_max, "law": law})
     return paths

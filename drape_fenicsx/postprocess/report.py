@@ -211,9 +211,9 @@ def write_report(model, directory, history=None, *, title: str = "drape_fenicsx 
     """
     directory = Path(directory)
     lv = layers_of(model)
-    if lv.comm.rank == 0:
-        directory.mkdir(parents=True, exist_ok=True)
-    lv.comm.barrier()
+    from drape_fenicsx.faults import on_rank0
+
+    on_rank0(lv.comm, directory.mkdir, parents=True, exist_ok=True)
     opts = dict(gap_threshold=gap_threshold, compression_threshold=compression_threshold, vf0=vf0,
                 vf_max=vf_max, law=law)
     if rows is None:
@@ -222,7 +222,8 @@ def write_report(model, directory, history=None, *, title: str = "drape_fenicsx 
                           corner_angle_deg=corner_angle_deg) if pngs else None
     paths = {"json": directory / "report_summary.json"}
     hist = _history_rows(history)
-    if lv.comm.rank == 0:
+
+    def write():
         figures = render_figures(model, directory, stack, gap_threshold=gap_threshold,
                                  compression_threshold=compression_threshold, law=law, title=title) if pngs else {}
         if hist and plot_force_stroke(hist, directory / "force_stroke.png", title=title) is not None:
@@ -255,5 +256,5 @@ def write_report(model, directory, history=None, *, title: str = "drape_fenicsx 
         paths.update(write_page(directory, "report", "\n".join(md), title))
         paths["json"].write_text(json.dumps({"plies": rows, "options": opts}, indent=2, default=str))
         paths.update({k: directory / f for k, f in figures.items()})
-    lv.comm.barrier()
+    on_rank0(lv.comm, write)  # (figures on rank 0; an I/O error there is raised on every rank)
     return paths

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from drape_fenicsx.faults import on_rank0
 from drape_fenicsx.postprocess.layers import cache, layers_of
 from drape_fenicsx.postprocess.vtu import gather_formed, write_pvd, write_vtu
 
@@ -35,20 +36,21 @@ class PlyFieldWriter:
         self.lv = lv
         self.paths = [self.dir / f"ply_{fn}.pvd" for fn in lv.file_names]
         self.entries = [[] for _ in lv.names]
-        if lv.comm.rank == 0:
+        def make():
             for fn in lv.file_names:
                 (self.dir / f"ply_{fn}").mkdir(parents=True, exist_ok=True)
-        lv.comm.barrier()
+        on_rank0(lv.comm, make)  # an I/O error on rank 0 is raised on every rank
 
     def write(self, t: float):
         stack = gather_formed(self.model, **self.options)
-        if stack is None:
-            return
-        for k, ply in enumerate(stack.plies()):
-            name = f"ply_{ply.file_name}/{len(self.entries[k]):05d}.vtu"
-            write_vtu(ply, self.dir / name)
-            self.entries[k].append((float(t), name))
-            write_pvd(self.paths[k], self.entries[k])
+
+        def write():
+            for k, ply in enumerate(stack.plies()):
+                name = f"ply_{ply.file_name}/{len(self.entries[k]):05d}.vtu"
+                write_vtu(ply, self.dir / name)
+                self.entries[k].append((float(t), name))
+                write_pvd(self.paths[k], self.entries[k])
+        on_rank0(self.lv.comm, write)  # (the stack is gathered on rank 0)
 
     def close(self):
         pass  # every file is complete after each write

@@ -124,12 +124,14 @@ def write_formed(model, directory, stack=None, **options) -> dict:
         stack = gather_formed(model, **options)
     paths = {n: {"vtu": directory / f"ply_{fn}.vtu", "stl": directory / f"ply_{fn}.stl"}
              for n, fn in zip(lv.names, lv.file_names)}
-    if lv.comm.rank == 0:
+    from drape_fenicsx.faults import on_rank0
+
+    def write():
         directory.mkdir(parents=True, exist_ok=True)
         for ply in stack.plies():
             write_vtu(ply, paths[ply.name]["vtu"])
             write_stl(ply, paths[ply.name]["stl"])
-    lv.comm.barrier()
+    on_rank0(lv.comm, write)  # an I/O error on rank 0 is raised on every rank
     return paths
 
 
