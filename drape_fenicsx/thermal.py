@@ -115,21 +115,42 @@ def centre_to_edge(ply, centre_C: float, edge_C: float, centre=None, exponent: f
 
 
 def read_csv_points(path) -> np.ndarray:
-    """Rows x_mm, y_mm, T_C from a CSV file (a header line is optional)."""
+    """Rows x_mm, y_mm, T_C from a CSV file (a header line is optional; UTF-8, a byte-order mark
+    is skipped). ``ValueError`` naming the line for anything else: too few columns, text, NaN or
+    infinite values, temperatures below absolute zero, fewer than 3 points or all on one line."""
+    import io
+
+    from drape_fenicsx.case.base import read_text
+
+    text = read_text(path, "temperature.file", "a UTF-8 CSV of x_mm, y_mm, T_C")
     rows = []
-    with Path(path).open(newline="") as fh:
-        for k, row in enumerate(csv.reader(fh)):
-            if not row or row[0].strip().startswith("#"):
-                continue
-            try:
-                rows.append([float(v) for v in row[:3]])
-            except ValueError:
-                if k == 0 and not rows:  # header
-                    continue
-                raise ValueError(f"{path}: line {k + 1}: expected three numbers x, y, T") from None
+    try:
+        reader = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as err:
+        raise ValueError(f"{path}: not a CSV file ({err})") from None
+    for k, row in enumerate(reader):
+        if not row or not "".join(row).strip() or row[0].strip().startswith("#"):
+            continue
+        try:
+            vals = [float(v) for v in row[:3]]
+            if len(vals) < 3:
+                raise ValueError
+        except ValueError:
+            if not rows and k == next(i for i, r in enumerate(reader) if r and "".join(r).strip()):
+                continue  # the header line
+            raise ValueError(f"{path}: line {k + 1}: expected three numbers x_mm, y_mm, T_C "
+                             f"(got {','.join(row)[:60]!r})") from None
+        if not all(np.isfinite(vals)):
+            raise ValueError(f"{path}: line {k + 1}: values must be finite numbers (got {','.join(row)[:60]!r})")
+        if vals[2] < -273.15 or vals[2] > 1000:
+            raise ValueError(f"{path}: line {k + 1}: temperature {vals[2]:g} deg C outside -273.15 .. 1000")
+        rows.append(vals)
     pts = np.asarray(rows, dtype=float)
     if pts.ndim != 2 or pts.shape[0] < 3 or pts.shape[1] != 3:
-        raise ValueError(f"{path}: need at least 3 rows of x, y, T")
+        raise ValueError(f"{path}: need at least 3 rows of x_mm, y_mm, T_C")
+    xy = pts[:, :2] - pts[:, :2].mean(axis=0)
+    if np.linalg.matrix_rank(xy, tol=1e-9 * max(1.0, np.abs(xy).max())) < 2:
+        raise ValueError(f"{path}: the points lie on one line (or one point): no field to interpolate")
     return pts
 
 

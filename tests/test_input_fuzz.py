@@ -354,3 +354,96 @@ def test_mesher_failure_on_rank_0_reaches_every_rank():
     layer = Layer("p", None, 1.0, (0.0, 90.0), 0.0, None, meta={})
     got = _collective(lambda: stack_mesh(comm, [layer], bow_tie, 20.0))
     assert got is not None and "self-intersecting" in got[1]
+
+
+# ----------------------------------------------------------------------------- temperature CSVs
+CSV_CELL = st.one_of(
+    st.sampled_from(["0", "-100", "100", "300", "nan", "inf", "-inf", "", "abc", "1e400", "-300", " 5 ", "#"]),
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.text(max_size=4),
+)
+CSV_ROWS = st.lists(st.lists(CSV_CELL, min_size=0, max_size=4), max_size=8)
+
+
+def _csv_bytes(rows, header, bom, encoding):
+    import csv
+    import io
+
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf)
+    if header:
+        w.writerow(header)
+    w.writerows(rows)
+    try:
+        data = buf.getvalue().encode(encoding)
+    except UnicodeEncodeError:
+        data = buf.getvalue().encode("utf-8")
+    return (b"\xef\xbb\xbf" if bom else b"") + data
+
+
+def _clean_error_in(err: CaseError, files):
+    assert err.file in {str(f) for f in files}, (err.file, files, err)
+    assert err.key and "Traceback" not in str(err)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+@given(rows=CSV_ROWS, header=st.sampled_from([None, ["x_mm", "y_mm", "T_C"], ["x", "y"]]), bom=st.booleans(),
+       encoding=st.sampled_from(["utf-8", "latin-1", "utf-16"]), raw=st.one_of(st.none(), st.binary(max_size=40)))
+def test_malformed_temperature_csvs(tmp_path_factory, rows, header, bom, encoding, raw):
+    """Any content of the ``[temperature] kind = "csv"`` file: a CaseError naming the case file and
+    the temperature key when the case is read, or a field of finite temperatures."""
+    from drape_fenicsx.thermal import read_csv_points
+
+    d = tmp_path_factory.mktemp("tcsv")
+    (d / "T.csv").write_bytes(raw if raw is not None else _csv_bytes(rows, header, bom, encoding))
+    data = copy.deepcopy(BASE)
+    data["temperature"] = {"kind": "csv", "file": "T.csv"}
+    f = d / "case.toml"
+    f.write_text(dump_toml(data))
+    try:
+        load_case(f)
+    except CaseError as err:
+        _clean_error_in(err, [f])
+        assert err.key.startswith("temperature"), err
+        return
+    pts = read_csv_points(d / "T.csv")
+    assert pts.shape[0] >= 3 and pts.shape[1] == 3 and np.isfinite(pts).all()
+
+
+# ----------------------------------------------------------------------------- recordings
+SIDECAR = {"format": "drape-recording", "version": 1, "kind": "curves", "test": "friction_rig",
+           "x": "speed_mm_s", "y": "force_N", "noise": {"relative": 0.02},
+           "curves": [{"id": "a", "conditions": {"pressure_MPa": 0.1, "temperature_C": 20.0}}]}
+SIDECAR_LEAVES = list(_leaves(SIDECAR))
+GOOD_ROWS = [["a", "1", "10"], ["a", "2", "11"], ["a", "5", "12"]]
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+@given(path=st.one_of(st.none(), st.sampled_from(SIDECAR_LEAVES)), value=st.one_of(JUNK, st.just(_DELETE)),
+       rows=st.one_of(st.just(GOOD_ROWS), CSV_ROWS), header=st.sampled_from([["curve", "speed_mm_s", "force_N"],
+                                                                             ["curve", "speed_mm_s"], None]),
+       bom=st.booleans(), encoding=st.sampled_from(["utf-8", "latin-1"]),
+       raw_sidecar=st.one_of(st.none(), st.binary(max_size=30)))
+def test_malformed_recordings(tmp_path_factory, path, value, rows, header, bom, encoding, raw_sidecar):
+    """A friction-rig recording with one sidecar leaf replaced by junk (or deleted), junk CSV rows,
+    a missing column, a byte-order mark, Latin-1 bytes or a garbage sidecar: a CaseError naming
+    the sidecar or the CSV, or observations of finite numbers."""
+    from drape_fenicsx.diagnosis.recordings import load_recordings
+
+    d = tmp_path_factory.mktemp("rec")
+    side = copy.deepcopy(SIDECAR)
+    if path is not None:
+        _set(side, path, value)
+    try:
+        text = dump_toml(side)
+    except TypeError:  # (junk the minimal writer cannot express)
+        return
+    (d / "rig.toml").write_bytes(raw_sidecar if raw_sidecar is not None else text.encode())
+    (d / "rig.csv").write_bytes(_csv_bytes(rows, header, bom, encoding))
+    try:
+        obs = load_recordings(d)
+    except CaseError as err:
+        _clean_error_in(err, [d, d / "rig.toml", d / "rig.csv"])
+        return
+    for o in obs:
+        assert np.isfinite(o.x).all() and np.isfinite(o.y).all() and o.size >= 1

@@ -40,6 +40,7 @@ from mpi4py import MPI
 from pydantic import Field, model_validator
 
 from drape_fenicsx.case import MATERIAL_SPECS, Strict, _validate
+from drape_fenicsx.case.base import read_text
 from drape_fenicsx.errors import CaseError
 
 
@@ -110,7 +111,7 @@ def load_spec(path):
     if not path.is_file():
         raise CaseError(str(path), "file", "calibration file not found", "an existing TOML file")
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(read_text(path, "toml", "a UTF-8 TOML file"))
     except tomllib.TOMLDecodeError as err:
         raise CaseError(str(path), "toml", f"not valid TOML: {err}") from None
     spec = _validate(CalibrationSpec, raw, "", str(path))
@@ -144,7 +145,14 @@ def read_curve(csv_path, data: DataSpec):
     csv_path = Path(csv_path)
     if not csv_path.is_file():
         raise CaseError(str(csv_path), "data", "data file not found", "an existing CSV file")
-    arr = np.genfromtxt(csv_path, delimiter=",", names=True)
+    import io
+
+    text = read_text(csv_path, "data", "a UTF-8 CSV with a header line")  # (a byte-order mark is stripped)
+    try:
+        arr = np.genfromtxt(io.StringIO(text), delimiter=",", names=True)
+    except ValueError as err:
+        raise CaseError(str(csv_path), "data", f"not a CSV table of numbers: {err}",
+                        "a header line, then rows of numbers separated by commas") from None
     names = arr.dtype.names or ()
     for key, col in (("data.x_column", data.x_column), ("data.y_column", data.y_column)):
         if col not in names:

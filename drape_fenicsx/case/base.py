@@ -214,15 +214,33 @@ def context_file(info):
     return (info.context or {}).get("file") if info is not None else None
 
 
+def read_text(path, key: str = "file", what: str = "a UTF-8 text file") -> str:
+    """The text of an input file: UTF-8, a byte-order mark (as spreadsheet programs write it)
+    stripped; ``CaseError`` naming the file for a missing, unreadable or non-UTF-8 one."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise CaseError(str(path), key, "file not found", what) from None
+    except OSError as err:
+        raise CaseError(str(path), key, f"cannot be read: {err.strerror or err}", what) from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        line = raw[: err.start].count(b"\n") + 1
+        raise CaseError(str(path), key, f"not UTF-8 text: byte 0x{raw[err.start]:02x} on line {line} "
+                        "(save the file as UTF-8)", what) from None
+
+
 def read_toml(path) -> tuple[str, dict]:
     """(file name, parsed table) of a TOML input file; CaseError if missing or malformed."""
     path = Path(path)
     file = str(path)
     if not path.is_file():
         raise CaseError(file, "file", "case file not found", "an existing TOML file")
+    text = read_text(path, "toml", "a UTF-8 TOML file")
     try:
-        return file, tomllib.loads(path.read_text())
+        return file, tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise CaseError(file, "toml", f"not valid TOML: {err}") from None
-    except UnicodeDecodeError as err:
-        raise CaseError(file, "toml", f"not a text file: {err}") from None
+

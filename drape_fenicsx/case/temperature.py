@@ -55,9 +55,17 @@ class CsvTemperatureSpec(Strict):
     @model_validator(mode="after")
     def _exists(self, info: ValidationInfo):
         case_file = (info.context or {}).get("file")
-        if case_file is not None and not resolve(self.file, case_file).is_file():
-            raise ValueError(f"temperature file {str(resolve(self.file, case_file))!r} not found "
+        path = resolve(self.file, case_file)
+        if not path.is_file():
+            raise ValueError(f"temperature file {str(path)!r} not found "
                              "(an existing CSV file, relative to the case file)")
+        from drape_fenicsx import thermal
+        from drape_fenicsx.errors import CaseError
+
+        try:  # read now (on every rank), so that drape check and the start of a run see its problems
+            thermal.read_csv_points(path)
+        except CaseError as err:
+            raise ValueError(err.message) from None
         return self
 
     def build(self, blank, case_file=None):

@@ -58,8 +58,12 @@ class FrictionRigModel(ForwardModel):
             c = o.conditions
             self._cond.append((float(c.get("pressure_MPa", np.nan)), float(c.get("temperature_C", self.T_ref)),
                                float(c.get("relative_angle_deg", 0.0))))
-        if any(not np.isfinite(p) for p, _, _ in self._cond):
-            raise ValueError("friction rig recordings need a pressure_MPa condition")
+        bad = [o for o, (p, _, _) in zip(self.observations, self._cond) if not np.isfinite(p)]
+        if bad:
+            from drape_fenicsx.errors import CaseError
+
+            raise CaseError(bad[0].source or None, f"{bad[0].name}.conditions", "missing condition 'pressure_MPa' "
+                            "(a friction_rig recording needs it)", "pressure_MPa (number, MPa)")
 
     @staticmethod
     def polymer(p, v, a_eta):

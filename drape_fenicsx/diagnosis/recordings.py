@@ -66,6 +66,15 @@ from drape_fenicsx.errors import CaseError
 FORMAT, VERSION = "drape-recording", 1
 FIELD_QUANTITIES = ("shear_angle_deg", "fibre_angle_deg", "draw_in_mm", "scan", "wrinkle")
 TESTS = ("friction_rig", "bias_extension", "cantilever", "forming")
+# conditions a forward model cannot default (every curve of such a test must give them)
+REQUIRED_CONDITIONS = {"friction_rig": ("pressure_MPa",)}
+
+
+def _check_conditions(file, test, key, conditions):
+    missing = [c for c in REQUIRED_CONDITIONS.get(test, ()) if c not in conditions]
+    if missing:
+        raise CaseError(file, f"{key}.conditions", f"missing condition {missing[0]!r} (a {test} recording needs it)",
+                        ", ".join(REQUIRED_CONDITIONS[test]) + " (number, in the unit of its name)")
 
 
 class NoiseSpec(Strict):
@@ -180,8 +189,15 @@ def noise_sigma(y, noise: NoiseSpec | dict | None, field_scale: bool = False):
 def _read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
     if not path.is_file():
         raise CaseError(str(path), "file", "data file not found", "an existing CSV next to the sidecar")
-    with open(path, newline="") as fh:
-        rows = [r for r in csv.reader(fh) if r and not r[0].startswith("#")]
+    import io
+
+    from drape_fenicsx.case.base import read_text
+
+    text = read_text(path, "file", "a UTF-8 CSV next to the sidecar")  # (a byte-order mark is stripped)
+    try:
+        rows = [r for r in csv.reader(io.StringIO(text, newline="")) if r and not r[0].startswith("#")]
+    except csv.Error as err:
+        raise CaseError(str(path), "file", f"not a CSV file ({err})") from None
     if len(rows) < 2:
         raise CaseError(str(path), "rows", "needs a header line and at least one data row")
     return [h.strip() for h in rows[0]], rows[1:]
@@ -191,6 +207,10 @@ def _column(path, header, rows, name, key, numeric=True):
     if name not in header:
         raise CaseError(str(path), key, f"column {name!r} not in the CSV header", ", ".join(header))
     j = header.index(name)
+    short = [k for k, r in enumerate(rows) if len(r) <= j]
+    if short:
+        raise CaseError(str(path), key, f"data line {short[0] + 2} has {len(rows[short[0]])} values, the header "
+                        f"{len(header)}", "one value per header column on every line")
     vals = [r[j].strip() for r in rows]
     if not numeric:
         return np.array(vals, dtype=object)
@@ -207,8 +227,10 @@ def read_sidecar(path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise CaseError(str(path), "file", "sidecar not found", "an existing TOML file")
+    from drape_fenicsx.case.base import read_text
+
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(read_text(path, "toml", "a UTF-8 TOML sidecar"))
     except tomllib.TOMLDecodeError as err:
         raise CaseError(str(path), "toml", f"not valid TOML: {err}") from None
     if data.get("format") != FORMAT:
@@ -238,6 +260,7 @@ def load_recording(sidecar) -> list[Observation]:
             raise CaseError(str(csv_path), "sigma", "noise levels must be > 0", "> 0")
         out = []
         for i, c in enumerate(spec.curves):
+            _check_conditions(file, spec.test, f"curves[{i}]", c.conditions)
             m = ids == c.id
             if not m.any():
                 raise CaseError(file, f"curves[{i}].id", f"curve {c.id!r} has no rows in {csv_path.name}",
@@ -253,6 +276,7 @@ def load_recording(sidecar) -> list[Observation]:
                             "one [[curves]] table per curve id")
         return out
     spec = _validate(FieldSidecar, data, "", file)
+    _check_conditions(file, spec.test, "conditions", spec.conditions)
     cols = spec.columns
     for need in cols[:3]:
         if need not in header:
