@@ -24,15 +24,142 @@ def _parser():
                         "(written every [output] checkpoint_every increments)")
     c = sub.add_parser("check", help="validate a case file and print the parsed case")
     c.add_argument("case")
-    k = sub.add_parser("calibrate", help="fit a material law to a measured curve (virtual test in the loop)")
-    k.add_argument("test", help="calibration file (.toml), see drape_fenicsx/calibration/run.py")
-    k.add_argument("--data", required=True, help="measured curve (.csv with a header line)")
-    k.add_argument("--output", "-o", help="output directory (default results/calibration/<name>)")
-    g = sub.add_parser("diagnose", help="model-discrepancy diagnosis against recordings (report + JSON verdict)")
-    g.add_argument("case", help="diagnose case file (.toml), see drape_fenicsx/diagnosis/run.py")
-    g.add_argument("--recordings", required=True, help="folder of recordings (CSV + TOML sidecars)")
-    g.add_argument("--output", "-o", help="output directory (default [output] directory or results/diagnosis/<name>)")
+    _add_calibrate(sub)
+    _add_diagnose(sub)
+    _add_virtual_test(sub)
     return p
+
+
+CALIBRATE_HELP = """\
+Fit a material law to measured curves with the virtual test in the loop, and write a card.
+
+The test file (TOML) names the virtual test ([test] type = bias_extension | picture_frame |
+moment_curvature, the specimen size), the base material ([materials.<name>]), the law to fit
+([fit] law = shear_table | shear_polynomial | softening_bending) and the CSV columns ([data]);
+paths in it are relative to the test file. For bias extension, [fit] force_offset = true fits
+a preload, slip = true a clamp slip compliance (needs a second specimen size: [[specimens]]).
+The FE fit starts from the closed-form pin-joint fit and is refined with a few FE runs
+([fit] method = "fe_refine"); under mpirun the FE Jacobian columns run in parallel.
+
+Writes card.toml (material card + [characterisation] test terms), report.json, fit.png,
+correlation.png, law.png. Example (sample data in demos/data):
+  drape calibrate demos/calibration_twintex_bias.toml -o results/calibration/twintex
+  drape calibrate demos/calibration_twintex_two_sizes.toml
+See README.md, section "Calibration and diagnosis".
+"""
+
+DIAGNOSE_HELP = """\
+Model-discrepancy diagnosis: calibrate a baseline model to recordings, locate where it misfits,
+name the missing physics (mechanism, then law) or report an unexplained discrepancy, refit
+and judge the result on held-out recordings.
+
+The case file (TOML) sets [diagnosis] test = friction_rig | bias_extension | cantilever |
+forming, the baseline options ([model], e.g. a calibrated card = "card.toml"), and optional
+[output] directory; paths are relative to the case file. Recordings are CSV files with TOML
+sidecars (format drape-recording v1); the conditions each test accepts are listed in
+drape_fenicsx/diagnosis/README.md. Without a [noise] table the noise level is estimated.
+
+Writes verdict.json, report.md, report.html and figures. Example:
+  drape diagnose demos/diagnose_friction.toml --recordings demos/recordings_friction
+  drape diagnose demos/diagnose_twintex_sizes.toml
+"""
+
+VIRTUAL_HELP = """\
+Run a virtual characterisation test (the forming engine) with a material card and write the
+curve as CSV. The card is what drape calibrate writes: the bias-extension test applies its
+force offset and clamp slip ([characterisation] table) unless --no-test-terms.
+Examples:
+  drape virtual-test bias-extension results/calibration/twintex/card.toml --width-mm 115 \\
+        --height-mm 230 --to-mm 40 -o bias_115x230.csv
+  drape virtual-test cantilever card.toml --length-mm 200 --width-mm 25 --areal-weight-g-m2 743 -o midline.csv
+  drape virtual-test friction-rig law.toml --pressures-MPa 0.05 0.1 --speeds-mm-s 1 5 10 -o rig.csv
+"""
+
+
+def _add_calibrate(sub):
+    k = sub.add_parser("calibrate", help="fit a material law to measured curves (virtual test in the loop)",
+                       description=CALIBRATE_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    k.add_argument("test", help="calibration file (.toml): [test], [data], [fit], [materials.<name>]")
+    k.add_argument("--data", help="measured curve (CSV with a header line); default: [data] file of the test file")
+    k.add_argument("--output", "-o", help="output folder (default results/calibration/<name>)")
+    k.add_argument("--quiet", "-q", action="store_true", help="no progress lines")
+
+
+def _add_diagnose(sub):
+    g = sub.add_parser("diagnose", help="model-discrepancy diagnosis against recordings (report + JSON verdict)",
+                       description=DIAGNOSE_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    g.add_argument("case", help="diagnose case file (.toml): [diagnosis], [model], [output]")
+    g.add_argument("--recordings", help="folder of recordings (CSV + TOML sidecars); default: "
+                                        "[diagnosis] recordings of the case file")
+    g.add_argument("--output", "-o", help="output folder (default: [output] directory, else results/diagnosis/<name>)")
+
+
+def _add_virtual_test(sub):
+    v = sub.add_parser("virtual-test", help="run a virtual test with a material card and write the curve",
+                       description=VIRTUAL_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    tests = v.add_subparsers(dest="virtual_test", required=True)
+
+    def common(t, card_help="material card (card.toml written by drape calibrate)"):
+        t.add_argument("card", help=card_help)
+        t.add_argument("--output", "-o", required=True, help="CSV file to write")
+        return t
+
+    b = common(tests.add_parser("bias-extension", help="bias extension of a +-45 deg specimen"))
+    b.add_argument("--width-mm", type=float, required=True, help="specimen width W (mm)")
+    b.add_argument("--height-mm", type=float, required=True, help="specimen height H > W (mm)")
+    b.add_argument("--to-mm", type=float, required=True, help="last crosshead displacement (mm)")
+    b.add_argument("--points", type=int, default=30, help="points of the curve (default 30)")
+    b.add_argument("--element-size-mm", type=float, help="crossed mesh size; must divide W and H (default ~W/30)")
+    b.add_argument("--thickness-mm", type=float, help="ply thickness (default: the card's)")
+    b.add_argument("--material", help="material of the card, if it holds several")
+    b.add_argument("--no-test-terms", action="store_true", help="ignore the card's force offset and clamp slip")
+    f = common(tests.add_parser("picture-frame", help="picture frame (rigid pin-jointed frame)"))
+    f.add_argument("--side-mm", type=float, required=True, help="frame arm length = specimen side (mm)")
+    f.add_argument("--to-mm", type=float, required=True, help="last crosshead displacement (mm)")
+    f.add_argument("--points", type=int, default=20, help="points of the curve (default 20)")
+    f.add_argument("--misalignment-deg", type=float, default=0.0, help="fibre misalignment (deg)")
+    f.add_argument("--element-size-mm", type=float, help="mesh size (default side/20)")
+    f.add_argument("--material", help="material of the card, if it holds several")
+    c = common(tests.add_parser("cantilever", help="cantilever under its own weight (midline)"))
+    c.add_argument("--length-mm", type=float, required=True, help="overhang L (mm)")
+    c.add_argument("--width-mm", type=float, required=True, help="strip width (mm)")
+    c.add_argument("--areal-weight-g-m2", type=float, required=True, help="areal weight (g/m^2)")
+    c.add_argument("--element-size-mm", type=float, help="mesh size (default L/40)")
+    c.add_argument("--increments", type=int, default=10, help="gravity ramp increments (default 10)")
+    c.add_argument("--material", help="material of the card, if it holds several")
+    r = common(tests.add_parser("friction-rig", help="pull-through friction rig"),
+               card_help="TOML file with an [interface] table (keys of a tool's interface in a case file)")
+    r.add_argument("--pressures-MPa", type=float, nargs="+", required=True, help="contact pressures (MPa)")
+    r.add_argument("--speeds-mm-s", type=float, nargs="+", required=True, help="pull speeds (mm/s)")
+    r.add_argument("--temperatures-C", type=float, nargs="+", default=[20.0], help="temperatures (deg C)")
+    r.add_argument("--length-mm", type=float, default=40.0, help="strip length = contact length (mm)")
+    r.add_argument("--strip-width-mm", type=float, default=12.0, help="strip width (mm)")
+
+
+def _virtual_test(args, comm):
+    from drape_fenicsx.characterisation import virtual_test as vt
+
+    t = args.virtual_test
+    if t == "bias-extension":
+        kw = dict(card=args.card, width_mm=args.width_mm, height_mm=args.height_mm, to_mm=args.to_mm,
+                  material=args.material, points=args.points, element_size_mm=args.element_size_mm,
+                  thickness_mm=args.thickness_mm, test_terms=not args.no_test_terms)
+    elif t == "picture-frame":
+        kw = dict(card=args.card, side_mm=args.side_mm, to_mm=args.to_mm, material=args.material,
+                  points=args.points, element_size_mm=args.element_size_mm, misalignment_deg=args.misalignment_deg)
+    elif t == "cantilever":
+        kw = dict(card=args.card, length_mm=args.length_mm, width_mm=args.width_mm,
+                  areal_weight_g_m2=args.areal_weight_g_m2, material=args.material,
+                  element_size_mm=args.element_size_mm, increments=args.increments)
+    else:
+        kw = dict(card=args.card, pressures_MPa=args.pressures_MPa, speeds_mm_s=args.speeds_mm_s,
+                  temperatures_C=args.temperatures_C, length_mm=args.length_mm, width_mm=args.strip_width_mm)
+    out = vt.run(t, args.output, comm, **kw)
+    if comm.rank == 0:
+        for line in out["comments"]:
+            print(line)
+        print(f"curve ({len(next(iter(out['columns'].values())))} points) in {out['output']}")
+    return 0
 
 
 def main(argv=None) -> int:
@@ -53,10 +180,11 @@ def main(argv=None) -> int:
         if args.command == "calibrate":
             from drape_fenicsx.calibration.run import calibrate_file
 
-            out = calibrate_file(args.test, args.data, args.output, comm)
+            out = calibrate_file(args.test, args.data, args.output, comm, progress=not args.quiet)
             if comm.rank == 0:
-                st = out["result"].dataset_stats[0]
-                print(f"done: R^2 = {st['r2']:.5f}, RMS = {st['rms']:.4g}; card, report and plots in {out['output']}")
+                st = out["result"].dataset_stats
+                print("done: " + "; ".join(f"R^2 = {s['r2']:.5f}, RMS = {s['rms']:.4g}" for s in st)
+                      + f"; card, report and plots in {out['output']}")
             return 0
         if args.command == "diagnose":
             from drape_fenicsx.diagnosis.run import diagnose_file
@@ -65,6 +193,8 @@ def main(argv=None) -> int:
             if comm.rank == 0:
                 print(f"{out['diagnosis'].verdict['message']}; report and verdict.json in {out['output']}")
             return 0
+        if args.command == "virtual-test":
+            return _virtual_test(args, comm)
         from drape_fenicsx.runner import run_case_file
 
         summary = run_case_file(args.case, comm, args.output, progress=not args.no_progress,

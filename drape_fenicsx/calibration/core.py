@@ -4,7 +4,7 @@ Everything a calibration needs is expressed through one *model*: a callable mapp
 parameter vector p (k,) to the predicted observables on the measurement points of every
 dataset, concatenated in dataset order (n,). The model may be a closed form, a material law
 or a whole FE virtual test; the core never looks inside it, so the same machinery serves
-model-discrepancy diagnosis (issue 7): ``CalibrationProblem.residuals`` (weighted),
+model-discrepancy diagnosis: ``CalibrationProblem.residuals`` (weighted),
 ``CalibrationProblem.jacobian`` and the per-point results of ``CalibrationResult`` are public.
 
 Weighted least squares. With measured y_i and noise standard deviations sigma_i the
@@ -184,8 +184,10 @@ class CalibrationProblem:
     """
 
     def __init__(self, parameters, datasets, model, *, rel_step: float = 1e-4, fd_scheme: str = "forward",
-                 model_jacobian=None):
+                 model_jacobian=None, progress=None):
         self.parameters = list(parameters)
+        self.progress = progress      # callable(evaluations, cost, best_cost) after every new model run
+        self.best_cost = math.inf
         self.datasets = list(datasets)
         if not self.parameters or not self.datasets:
             raise ValueError("a calibration needs at least one parameter and one dataset")
@@ -213,9 +215,15 @@ class CalibrationProblem:
 
     # -- the three callables an optimiser (or a diagnosis) needs --------------------------
     def predict(self, p) -> np.ndarray:
+        before = self.model.evaluations
         f = self.model(p)
         if f.size != self.y.size:
             raise ValueError(f"the model returned {f.size} values for {self.y.size} measurement points")
+        if self.model.evaluations > before:
+            cost = 0.5 * float(np.sum(((f - self.y) / self.sigma) ** 2))
+            self.best_cost = min(self.best_cost, cost) if np.isfinite(cost) else self.best_cost
+            if self.progress is not None:
+                self.progress(self.model.evaluations, cost, self.best_cost)
         return f
 
     def residuals(self, p) -> np.ndarray:
@@ -325,7 +333,6 @@ def calibrate(problem: CalibrationProblem, *, noise: str | None = None, x0=None,
     noise: "given" (trust the datasets' sigma) or "residuals" (estimate the level from the
     fit); default "given" when every dataset has sigma, else "residuals".
     """
-    from scipy import stats
     from scipy.optimize import least_squares
 
     if noise is None:
@@ -339,9 +346,25 @@ def calibrate(problem: CalibrationProblem, *, noise: str | None = None, x0=None,
     sol = least_squares(problem.residuals, p_start, jac=problem.jacobian, bounds=(problem.lower, problem.upper),
                         x_scale=problem.scales, method="trf", max_nfev=max_nfev, ftol=ftol, xtol=xtol, gtol=gtol,
                         verbose=verbose)
-    p = sol.x
+    optimizer = {"method": "scipy.optimize.least_squares (trf, box bounds)", "status": int(sol.status),
+                 "message": str(sol.message), "nfev": int(sol.nfev), "njev": int(sol.njev or 0), "cost": float(sol.cost)}
+    return summarise(problem, sol.x, noise, optimizer, p_start, t0)
+
+
+def summarise(problem: CalibrationProblem, p, noise: str, optimizer: dict, p_start=None, t0=None,
+              model_jacobian=None) -> CalibrationResult:
+    """Uncertainties and statistics of the estimate p (see the module docstring).
+
+    model_jacobian: d f / d p at p if already known (e.g. finite differences evaluated in
+    parallel); default: the problem's Jacobian.
+    """
+    from scipy import stats
+
+    t0 = time.perf_counter() if t0 is None else t0
+    p = np.asarray(p, dtype=float)
+    p_start = p if p_start is None else p_start
     r = problem.residuals(p)
-    Jm = problem.model_jacobian(p)
+    Jm = problem.model_jacobian(p) if model_jacobian is None else np.asarray(model_jacobian, dtype=float)
     J = Jm / problem.sigma[:, None]
     n, k = r.size, p.size
     dof = n - k
@@ -367,13 +390,13 @@ def calibrate(problem: CalibrationProblem, *, noise: str | None = None, x0=None,
         st = fit_statistics(d.y, f[sl], d.sigma)
         st.update({"name": d.name, "source": d.source, "x_label": d.x_label, "y_label": d.y_label})
         ds_stats.append(st)
-    optimizer = {"method": "scipy.optimize.least_squares (trf, box bounds)", "status": int(sol.status),
-                 "message": str(sol.message), "nfev": int(sol.nfev), "njev": int(sol.njev or 0),
-                 "model_evaluations": problem.model.evaluations, "model_time_s": problem.model.time_s,
-                 "wall_time_s": time.perf_counter() - t0, "cost": float(sol.cost),
-                 "jacobian": "analytic" if problem._model_jacobian is not None else
-                 f"finite differences ({problem.fd_scheme}, rel_step {problem.rel_step:g})",
-                 "jacobian_condition_number": float(sv.max() / sv.min()) if sv.size and sv.min() > 0 else float("inf")}
+    optimizer = dict(optimizer)
+    optimizer.setdefault("jacobian", "analytic" if problem._model_jacobian is not None else
+                         f"finite differences ({problem.fd_scheme}, rel_step {problem.rel_step:g})")
+    optimizer.update({"model_evaluations": problem.model.evaluations, "model_time_s": problem.model.time_s,
+                      "wall_time_s": time.perf_counter() - t0,
+                      "jacobian_condition_number": float(sv.max() / sv.min()) if sv.size and sv.min() > 0
+                      else float("inf")})
     return CalibrationResult(
         names=problem.names, units=[q.unit for q in problem.parameters], values=p, std=std, covariance=cov,
         correlation=corr, ci95=ci, at_bound=at_bound, noise=noise, noise_scale=math.sqrt(s2), dof=dof, chi2=chi2,

@@ -1,110 +1,12 @@
-"""Outputs of a calibration: material-card TOML, JSON report and fit plots (PNG).
-
-The card is a ``[materials.<name>]`` fragment with exactly the keys of ``case.WovenSpec``
-(or of ``bending_laws.WovenNonlinearBendingSpec`` for a nonlinear bending law), so it can be
-pasted into (or appended to) a forming case file; ``validate_card`` loads it back through the
-case-file schema and builds the material, which is how the tests check it.
-"""
+"""Outputs of a calibration besides the card (``card``): the JSON report and fit plots (PNG)."""
 
 from __future__ import annotations
 
 import json
 import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
-
-
-# ----------------------------------------------------------------------------- TOML
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        v = float(v)
-        if math.isnan(v) or math.isinf(v):
-            raise ValueError("a material card cannot hold nan or inf")
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def to_toml(table: dict, prefix: str, inline_keys=("tension_warp", "tension_weft", "warp", "weft")) -> str:
-    """TOML text of a nested dict under [prefix]; sub-dicts become sub-tables (some inline)."""
-    lines = []
-    subtables = []
-    for k, v in table.items():
-        if v is None:
-            continue
-        if isinstance(v, dict) and k not in inline_keys:
-            subtables.append((k, v))
-        else:
-            lines.append(f"{k} = {_toml_value(v)}")
-    # a table holding only sub-tables needs no header of its own
-    text = "\n".join([f"[{prefix}]"] + lines) + "\n" if lines or not subtables else ""
-    for k, v in subtables:
-        text += ("\n" if text else "") + to_toml(v, f"{prefix}.{k}", inline_keys)
-    return text
-
-
-def card_from_woven(material, shear_card: dict | None = None, bending_card: dict | None = None,
-                    card_type: str | None = None) -> dict:
-    """[materials.<name>] keys of a ``WovenFabric`` (fitted parts replace the base material's)."""
-    from drape_fenicsx.materials import OrthotropicBending
-
-    def tension(t):
-        d = {"stiffness_N_per_mm": float(t.stiffness), "compression_factor": float(t.compression_factor)}
-        if t.table is not None:
-            d["table"] = {"x": list(t.table.x), "y": list(t.table.y)}
-        return d
-
-    if shear_card is None:
-        s = material.shear
-        shear_card = {}
-        if s.table_deg is not None:
-            shear_card["table_deg"] = {"x": list(s.table_deg.x), "y": list(s.table_deg.y)}
-        else:
-            shear_card["polynomial_N_per_mm"] = [float(c) for c in s.polynomial]
-        if s.locking_angle_deg is not None:
-            shear_card["locking_angle_deg"] = float(s.locking_angle_deg)
-            shear_card["locking_stiffness_N_per_mm"] = float(s.locking_stiffness)
-    card = {"type": card_type or ("woven" if bending_card is None or "D1_Nmm" in bending_card
-                                  else "woven_nonlinear_bending"),
-            "tension_warp": tension(material.tension[0]), "tension_weft": tension(material.tension[1]),
-            "viscosity_Ns_per_mm": float(material.viscosity), "shear": shear_card}
-    if bending_card is not None:
-        card["bending"] = bending_card
-    elif isinstance(material.bending, OrthotropicBending):
-        b = material.bending
-        card["bending"] = {"D1_Nmm": float(b.D1), "D2_Nmm": float(b.D2), "D12_Nmm": float(b.D12)}
-        if b.D66 is not None:
-            card["bending"]["D66_Nmm"] = float(b.D66)
-    return card
-
-
-def card_text(name: str, card: dict, comments=()) -> str:
-    head = "".join(f"# {c}\n" for c in comments)
-    return head + to_toml(card, f"materials.{name}")
-
-
-def validate_card(text: str):
-    """Load a card fragment through the case-file schema; returns {name: built material}."""
-    import drape_fenicsx.bending_laws  # noqa: F401  (registers woven_nonlinear_bending)
-    from drape_fenicsx.case import MATERIAL_SPECS, _validate
-
-    data = tomllib.loads(text)
-    out = {}
-    for name, m in data["materials"].items():
-        spec = MATERIAL_SPECS[m["type"]]
-        out[name] = _validate(spec, m, f"materials.{name}", None).build(name)
-    return out
 
 
 # ----------------------------------------------------------------------------- JSON

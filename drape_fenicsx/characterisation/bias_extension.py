@@ -135,11 +135,17 @@ class BiasExtensionResult:
     cells_zone: np.ndarray
     shear_snapshots_deg: dict      # displacement -> (n,) shear angle per cell
     stats: dict = field(default_factory=dict)
+    crosshead_mm: np.ndarray | None = None   # grip displacement + clamp slip (``specimen_slip``)
+
+    def __post_init__(self):
+        if self.crosshead_mm is None:
+            self.crosshead_mm = np.asarray(self.displacement_mm, dtype=float).copy()
 
     def to_dict(self) -> dict:
         return {
             "width_mm": self.width_mm, "height_mm": self.height_mm,
-            "displacement_mm": self.displacement_mm.tolist(), "force_N": self.force_N.tolist(),
+            "displacement_mm": self.displacement_mm.tolist(), "crosshead_mm": self.crosshead_mm.tolist(),
+            "force_N": self.force_N.tolist(),
             "ideal_shear_deg": self.ideal_shear_deg.tolist(),
             "zone_mean_deg": {ZONE_NAMES[k]: v.tolist() for k, v in self.zone_mean_deg.items()},
             "centre_deg": self.centre_deg.tolist(), "centre_window_mm": self.centre_window_mm,
@@ -165,12 +171,19 @@ class BiasExtensionTest:
             compression and full steps diverge from the flat state, where 'bt' converges in
             about 6 iterations per increment. Failed increments are cut back either way.
         centre_window_mm: half size of the square window averaged as "centre" (default W/6).
+        slip_compliance_mm2_per_N: yarn slip in and near the clamps in series with the
+            specimen (``specimen_slip``): the result's ``crosshead_mm`` is the grip
+            displacement plus c_w F / W; ``displacement_mm`` stays the grip displacement.
     """
 
     def __init__(self, material, width_mm: float, height_mm: float, element_size_mm: float = 5.0,
                  thickness_mm: float = 1.0, speed_mm_s: float = 1.0, mesh=None, comm=MPI.COMM_WORLD,
-                 petsc_options: dict | None = None, centre_window_mm: float | None = None):
+                 petsc_options: dict | None = None, centre_window_mm: float | None = None,
+                 slip_compliance_mm2_per_N: float = 0.0):
+        from drape_fenicsx.characterisation.specimen_slip import SpecimenSlip
+
         _check_geometry(width_mm, height_mm)
+        self.slip = SpecimenSlip(float(slip_compliance_mm2_per_N))
         self.material = material
         self.W, self.H = float(width_mm), float(height_mm)
         self.thickness = float(thickness_mm)
@@ -263,6 +276,7 @@ class BiasExtensionTest:
             solver.destroy()
         return BiasExtensionResult(
             width_mm=self.W, height_mm=self.H, displacement_mm=d_out, force_N=np.array(force),
+            crosshead_mm=self.slip.crosshead_displacement(d_out, np.array(force), self.W),
             ideal_shear_deg=np.degrees(ideal_shear_angle(d_out, self.W, self.H)),
             zone_mean_deg={z: np.array(v) for z, v in zmeans.items()}, centre_deg=np.array(centre_mean),
             centre_window_mm=self.centre_window, cells_xy=allgather_rows(self.comm, mid),

@@ -1,10 +1,38 @@
-"""The diagnosis: calibrate the baseline, locate, rank the candidates, model the winner.
+"""The diagnosis: calibrate, locate, name the mechanism, choose its law, check what is left.
 
-``diagnose(forward)`` runs the four steps of issue 7 on a forward model
-(``candidates.ForwardModel``: baseline parameters, bound candidates, observations) and returns a
-``Diagnosis`` (JSON-able verdict + arrays for the report). Stepwise: after a term is accepted
-it joins the model and the remaining candidates are tested again (up to ``max_terms``).
-Recordings flagged ``held_out`` are never fitted or tested; they measure the prediction.
+``diagnose(forward)`` runs these steps on a forward model (``candidates.ForwardModel``) and
+returns a ``Diagnosis`` (JSON-able verdict + arrays for the report):
+
+1. **Noise.** Recordings without a noise level get a model-free estimate (``noise``).
+2. **Baseline.** Weighted least squares of the baseline parameters; its misfit is located
+   globally, per recording and per window (``locate``).
+3. **Mechanisms** (stepwise, up to ``max_terms``). Every candidate term of the forward model
+   (library laws and the shape-flexible term of each mechanism) gets a score test projected
+   off the fitted parameters (``rank``). A mechanism's p-value is the smallest of its terms'
+   times their number; mechanisms are Bonferroni-corrected at alpha/2 (the other half of the
+   false-alarm budget belongs to the adequacy tests). Each significant mechanism is refitted
+   with its flexible term and with each of its library laws; its representative is the lowest-BIC
+   refit whose parameters are not at a bound nor uncertain. A representative counts only if it
+   lowers the cross-validated prediction error (``crossval``): a term is added only if it
+   improves the prediction of data it was not fitted to, not only the BIC; among those the
+   lowest BIC wins.
+4. **Sets.** Significant mechanisms whose fitted signatures are nearly collinear (cosine above
+   ``set_cos``, projected off the fitted parameters) are reported together, whatever their
+   BIC gap, with the experiment that would separate them (``design``).
+5. **Law.** Within the chosen mechanism, every library law is fitted and compared with the
+   flexible term by a likelihood ratio: if the best law is significantly worse the library
+   form is reported inadequate and the flexible term is kept. A law whose parameters end at a
+   bound or have an uncertainty larger than their value is not reported as found.
+6. **Adequacy of the final model.** Chi-square, located windows (Holm), lag-one structure of
+   the residuals along each curve and a Gaussian-process discrepancy (``discrepancy``,
+   Kennedy-O'Hagan): any significant one means a misfit is left.
+7. **Held-out recordings judge.** A refit that worsens the held-out prediction is reported as
+   such and its terms are not reported as found.
+8. **Inputs.** For each input the user states, whether an error in it is detectable and how
+   the fitted parameters scale with it (``inputs``).
+
+Verdict levels: *no discrepancy*, *explained*, *partly explained* (a remaining misfit located
+at ...), *unexplained discrepancy* (located at ...).
 """
 
 from __future__ import annotations
@@ -16,9 +44,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drape_fenicsx.calibration.core import CalibrationProblem, Dataset, calibrate, finite_difference_jacobian
+from drape_fenicsx.diagnosis import crossval as _cv
+from drape_fenicsx.diagnosis import discrepancy as _gp
 from drape_fenicsx.diagnosis import improve as _improve
 from drape_fenicsx.diagnosis import locate as _locate
 from drape_fenicsx.diagnosis import rank as _rank
+from drape_fenicsx.diagnosis.candidates import MECHANISMS
 
 
 @dataclass
@@ -30,9 +61,11 @@ class Diagnosis:
     scores: list
     refits: list
     improvement: dict
-    predictions: dict = field(default_factory=dict)   # name -> (before, after) on all observations
+    predictions: dict = field(default_factory=dict)   # name -> predictions on all observations
     observations: list = field(default_factory=list)
     fit_mask: np.ndarray | None = None
+    discrepancy: dict | None = None                   # GP of the final residuals (fitted points)
+    final_locate: dict | None = None
 
     @property
     def detected(self) -> bool:
@@ -41,6 +74,10 @@ class Diagnosis:
     @property
     def chosen(self) -> list:
         return list(self.verdict["chosen_terms"])
+
+    @property
+    def level(self) -> str:
+        return self.verdict["level"]
 
 
 class _Spec:
@@ -64,168 +101,275 @@ class _Spec:
             i += m
         return theta, terms
 
-    def predict(self, p, extra=None):
+    def predict(self, p, extra=None, forward=None):
         theta, terms = self.split(p)
         if extra:
             terms = {**terms, **extra}
-        return np.asarray(self.forward.predict(theta, terms), float)
+        return np.asarray((forward or self.forward).predict(theta, terms), float)
 
 
 def _fit(spec, obs_fit, fit, sigma_fit, x0, max_nfev):
     ds = [Dataset(o.name, o.x, o.y, o.sigma) for o in obs_fit]
     prob = CalibrationProblem(spec.parameters, ds, lambda p: spec.predict(p)[fit],
                               rel_step=getattr(spec.forward, "fd_rel_step", 1e-6))
-    res = calibrate(prob, noise="given", x0=x0, max_nfev=max_nfev)
-    return res
+    return calibrate(prob, noise="given", x0=x0, max_nfev=max_nfev)
+
+
+@dataclass
+class _Refit:
+    key: str                # candidate key
+    spec: _Spec
+    result: object
+    cv: float
+    signature: np.ndarray   # weighted change of the prediction, projected off the current parameters
+    lr: float
+    lr_dof: int
+    lr_p: float
+    flags: list
+
+    @property
+    def bic(self) -> float:
+        return self.result.chi2 + len(self.spec.parameters) * math.log(max(self.result.predictions.size, 2))
+
+
+def _parameter_flags(cand, result, names) -> list[str]:
+    """A term's parameters at (or near) a bound or with an uncertainty larger than their value."""
+    flags = []
+    if cand.flexible:
+        return flags  # a spline's coefficients are judged together (likelihood ratio), not one by one
+    for p in (*cand.parameters, *cand.nuisance):
+        name = f"{cand.key}.{p.name}"
+        if name not in names:
+            continue
+        j = names.index(name)
+        v, s = float(result.values[j]), float(result.std[j])
+        span = p.upper - p.lower if math.isfinite(p.upper - p.lower) else max(abs(v), p.scale) * 10.0
+        near = min(abs(v - p.lower), abs(p.upper - v)) <= 1e-3 * span
+        if near:
+            flags.append(f"{name} = {v:.4g} at its bound [{p.lower:g}, {p.upper:g}]")
+        elif not math.isfinite(s) or s > abs(v):
+            flags.append(f"{name} = {v:.4g} with an uncertainty larger than its value (std {s:.3g})")
+    return flags
+
+
+def _where(regions: list, limit: int = 3) -> str:
+    """Plain-language location of flagged regions (windows first)."""
+    parts = []
+    for g in regions[:limit]:
+        cond = ", ".join(f"{k} = {v:g}" for k, v in (g.get("conditions") or {}).items())
+        if g.get("centre_mm") is not None:
+            loc = f"cluster at ({g['centre_mm'][0]:.0f}, {g['centre_mm'][1]:.0f}) mm"
+        else:
+            loc = f"x {g['x_range'][0]:.3g} .. {g['x_range'][1]:.3g}"
+        parts.append(f"{g['observation']}{f' ({cond})' if cond else ''} {loc}, {g.get('model_vs_data', '')}".strip())
+    more = len(regions) - limit
+    return "; ".join(parts) + (f" (+{more} more)" if more > 0 else "")
+
+
+def adequacy(observations, r, J, *, alpha: float, window: int, n_null: int = 200, seed: int = 0) -> dict:
+    """The tests of a fitted model's residuals, combined with Holm at ``alpha``."""
+    from scipy import stats
+
+    loc = _locate.locate(observations, r, J, alpha=alpha, window=window)
+    lag = _locate.structure_test(observations, r)
+    U, names = _gp.inputs(observations)
+    gp = _gp.fit(r, U, J, n_null=n_null, seed=seed, alpha=alpha)
+    region_p = min([g.p_adjusted for g in loc["regions"]] or [1.0])
+    tests = {"chi_square": loc["global"]["p"], "located_windows": region_p, "lag1_structure": lag["p"],
+             "gp_discrepancy": gp["p"]}
+    keys = list(tests)
+    adj = _locate.holm([tests[k] for k in keys])
+    out = {"tests": {k: {"p": tests[k], "p_holm": float(a), "significant": bool(a < alpha)} for k, a in zip(keys, adj)},
+           "alpha": alpha, "locate": loc, "lag1": lag, "gp": gp, "gp_inputs": names}
+    out["adequate"] = not any(v["significant"] for v in out["tests"].values())
+    regs = [g.to_dict() for g in loc["flagged"] if g.kind != "condition"] or [g.to_dict() for g in loc["flagged"]]
+    if not regs and gp["significant"]:
+        regs = _gp.regions(observations, gp)
+    out["where"] = regs
+    out["chi2_p"] = float(stats.chi2.sf(loc["global"]["chi2"], max(loc["global"]["dof"], 1)))
+    return out
 
 
 def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int = 4, window: int = 6,
-             fd_rel_step: float = 1e-2, confound_cos: float = 0.95, confound_dbic: float = 2.0,
-             max_nfev: int = 200, verbose: bool = False) -> Diagnosis:
+             fd_rel_step: float = 1e-2, set_cos: float = 0.9, cv_margin: float = 2.0, max_nfev: int = 200,
+             n_null: int = 200, verbose: bool = False) -> Diagnosis:
+    from drape_fenicsx.diagnosis import design as _design
+    from drape_fenicsx.diagnosis import inputs as _inputs
+    from drape_fenicsx.diagnosis import noise as _noise
+
     t0 = time.perf_counter()
+    say = print if verbose else (lambda *a: None)
     obs = list(forward.observations)
+    noise_estimate = None
     if any(o.sigma is None for o in obs):
-        raise ValueError("every recording needs a noise level (sidecar [noise] or a sigma column)")
+        noise_estimate = _noise.estimate(obs)
+        obs = _noise.apply(obs, noise_estimate)
     model_error = getattr(forward, "model_error", None)
     noise_only = np.concatenate([o.sigma for o in obs])
-    if model_error is not None:
-        # a known model-error floor (e.g. discretisation) is added to the noise in quadrature
+    if model_error is not None:  # a known model-error floor (e.g. discretisation), added in quadrature
         k = 0
         for i, o in enumerate(obs):
             obs[i] = o.with_values(o.y, np.sqrt(o.sigma ** 2 + model_error[k:k + o.size] ** 2))
             k += o.size
-        forward.observations = obs
+    forward.observations = obs
     fit = np.concatenate([np.full(o.size, not o.held_out) for o in obs])
     obs_fit = [o for o in obs if not o.held_out]
     y_all = np.concatenate([o.y for o in obs])
     s_all = np.concatenate([o.sigma for o in obs])
     y_fit, s_fit = y_all[fit], s_all[fit]
     n = int(fit.sum())
+    a_terms, a_adeq = 0.5 * alpha, 0.5 * alpha
+    cv_blocks = _cv.blocks(obs_fit, window)
 
-    # 1. calibrate the baseline
+    # 2. baseline
     spec0 = _Spec(forward, [])
     base = _fit(spec0, obs_fit, fit, s_fit, None, max_nfev)
     f_base_all = spec0.predict(base.values)
-    loc = _locate.locate(obs_fit, base.weighted_residuals, base.jacobian, alpha=alpha, window=window)
+    adq0 = adequacy(obs_fit, base.weighted_residuals, base.jacobian, alpha=a_adeq, window=window, n_null=n_null)
+    loc = adq0["locate"]
 
-    # 3. rank, stepwise
-    chosen, current, cur_spec = [], base, spec0
-    rounds, all_refits, confounded = [], [], []
+    # 3.-5. mechanisms, stepwise
+    chosen, chosen_mechs, current, cur_spec = [], [], base, spec0
+    cur_cv = _cv.cv_score(base.weighted_residuals, base.jacobian, cv_blocks)
+    rounds, all_refits, sets, findings, rejected = [], [], [], [], []
     scores_first = None
-    remaining = [c for c in forward.candidates]
-    for _round in range(max_terms):
-        r = current.weighted_residuals
-        Jth = current.jacobian
-        theta, terms = cur_spec.split(current.values)
+    consent = set(getattr(forward, "consent", ()) or ())
+    remaining = [c for c in forward.candidates if not c.consent or c.consent in consent]
+    for rnd in range(1, max_terms + 1):
+        r, Jth = current.weighted_residuals, current.jacobian
         f0 = cur_spec.predict(current.values)[fit]
         scores = []
         for c in remaining:
-            grid = list(c.grid) if (c.grid and c.nuisance) else [None]
-            best = None
-            for gval in grid:
-                nz = c.nuisance_values.copy()
-                if gval is not None:
-                    nz[0] = gval
-
-                def fc(phi, nz=nz, c=c):
-                    return cur_spec.predict(current.values, {c.key: np.concatenate([phi, nz])})[fit]
-
-                steps = np.array([fd_rel_step * p.scale for p in c.parameters])
-                Jc = finite_difference_jacobian(fc, c.null, steps, np.array([p.lower for p in c.parameters]),
-                                                np.array([p.upper for p in c.parameters]), f0=f0) / s_fit[:, None]
-                sides = [(+1 if p.initial == p.lower else -1) if p.initial in (p.lower, p.upper) else None
-                         for p in c.parameters]
-                s = _rank.score_test(r, Jth, Jc, one_sided=sides if c.q == 1 else None, key=c.key)
-                s.nuisance_at = nz
-                if best is None or s.statistic > best.statistic:
-                    best = s
-            if len(grid) > 1:
-                best.p = min(1.0, best.p * len(grid))
-                best.note = (best.note + "; " if best.note else "") + (
-                    f"max over {len(grid)} trial values of {c.nuisance[0].name} (best {best.nuisance_at[0]:g}), "
-                    f"p x {len(grid)}")
-            scores.append(best)
-        _rank.bonferroni(scores)
+            scores.append(_score(c, cur_spec, current, fit, f0, s_fit, r, Jth, fd_rel_step))
         for s, c in zip(scores, remaining):
             s.reason = _rank.reason(c, s, obs_fit, fit)
+        by_mech: dict = {}
+        for s, c in zip(scores, remaining):
+            by_mech.setdefault(c.mechanism or c.key, []).append((s, c))
+        mech_rows = []
+        for mk, members in by_mech.items():
+            testable = [(s, c) for s, c in members if s.identifiable]
+            if not testable:
+                mech_rows.append({"mechanism": mk, "p": 1.0, "testable": False, "members": members})
+                continue
+            pm = min(1.0, min(s.p for s, _ in testable) * len(testable))
+            mech_rows.append({"mechanism": mk, "p": pm, "testable": True, "members": members})
+        m_test = max(1, sum(1 for m in mech_rows if m["testable"]))
+        for m in mech_rows:
+            m["p_adjusted"] = min(1.0, m["p"] * m_test) if m["testable"] else 1.0
+            for s, _ in m["members"]:
+                s.p_adjusted = min(1.0, s.p * len(m["members"]) * m_test) if s.identifiable else 1.0
+        mech_rows.sort(key=lambda m: m["p_adjusted"])
         scores.sort(key=lambda s: (s.p_adjusted, -s.statistic))
         if scores_first is None:
             scores_first = scores
-        sig = [s for s in scores if s.identifiable and s.p_adjusted < alpha]
-        refits = []
-        for s in sig[:n_refit]:
-            spec = _Spec(forward, chosen + [s.key])
-            c = forward.candidate(s.key)
-            x0 = np.concatenate([current.values, c.null, getattr(s, "nuisance_at", c.nuisance_values)])
-            # start the tested parameters at the Gauss-Newton estimate (clipped to the bounds)
-            if s.step_estimate is not None:
-                lo = np.array([p.lower for p in c.parameters])
-                hi = np.array([p.upper for p in c.parameters])
-                x0[len(current.values): len(current.values) + c.q] = np.clip(c.null + s.step_estimate, lo, hi)
-            try:
-                res = _fit(spec, obs_fit, fit, s_fit, x0, max_nfev)
-            except Exception as err:  # a refit that fails is reported, not fatal
-                if verbose:
-                    print(f"refit {s.key} failed: {err}")
-                continue
-            lr, p_lr = _rank.likelihood_ratio(current.chi2, res.chi2, c.q + len(c.nuisance),
-                                              boundary=c.q == 1 and not c.nuisance and c.one_sided[0])
-            rf = _rank.RefitResult(tuple(chosen + [s.key]), res.chi2, len(spec.parameters), n, res, lr,
-                                   c.q + len(c.nuisance), p_lr)
-            refits.append((s, rf, spec))
-        bic_cur = current.chi2 + len(cur_spec.parameters) * math.log(n)
-        good = [(s, rf, sp) for s, rf, sp in refits if rf.bic < bic_cur]
-        rounds.append({"round": _round + 1, "scores": [dict(s.to_dict(), reason=s.reason) for s in scores],
-                       "refits": [{"terms": list(rf.keys), "chi2": rf.chi2, "k": rf.k, "bic": rf.bic,
-                                   "delta_bic": rf.bic - bic_cur, "LR": rf.lr, "LR_dof": rf.lr_dof, "LR_p": rf.lr_p,
-                                   "LM_of_candidate": s.statistic} for s, rf, _ in refits]})
-        all_refits += refits
+        sig = [m for m in mech_rows if m["p_adjusted"] < a_terms]
+        say(f"round {rnd}: significant mechanisms " + ", ".join(f"{m['mechanism']} ({m['p_adjusted']:.2g})" for m in sig))
+        reps = []
+        for m in sig[:n_refit]:
+            rep = _represent(m, cur_spec, current, chosen, obs_fit, fit, s_fit, max_nfev, cv_blocks, forward)
+            all_refits += m["refits"]
+            if rep is not None:
+                reps.append((m, rep))
+            else:
+                rejected.append({"mechanism": m["mechanism"], "round": rnd,
+                                 "reason": "every refit has parameters at a bound or uncertain: not reported as found",
+                                 "flags": [f for rf in m["refits"] for f in rf.flags]})
+        rd = {"round": rnd, "cv_current": cur_cv,
+              "mechanisms": [{"mechanism": m["mechanism"], "title": _mtitle(m["mechanism"]), "p_bonferroni": m["p_adjusted"],
+                              "terms": [s.key for s, _ in m["members"]]} for m in mech_rows],
+              "scores": [dict(s.to_dict(), reason=s.reason) for s in scores],
+              "refits": [{"mechanism": m["mechanism"], "term": rf.key, "chi2": rf.result.chi2, "bic": rf.bic,
+                          "cv": rf.cv, "LR": rf.lr, "LR_dof": rf.lr_dof, "LR_p": rf.lr_p, "flags": rf.flags,
+                          "representative": rf is rep} for m, rep in reps for rf in m["refits"]]}
+        rounds.append(rd)
+        good = [(m, rep) for m, rep in reps if rep.cv < cur_cv - cv_margin]
         if not good:
+            if reps:
+                rd["stop"] = "no significant mechanism lowers the cross-validated prediction error by more than " \
+                             f"{cv_margin:g} (a compensating term)"
             break
         good.sort(key=lambda t: t[1].bic)
-        w_s, w_rf, w_spec = good[0]
-        conf = []
-        for s2, rf2, _ in good[1:]:
-            cosv = _rank.canonical_cosine(w_s.A, s2.A)
-            if cosv > confound_cos and rf2.bic - w_rf.bic < confound_dbic:
-                conf.append({"key": s2.key, "canonical_cosine": cosv, "delta_bic_to_winner": rf2.bic - w_rf.bic})
-        if conf:
-            confounded.append({"winner": w_s.key, "confounded_with": conf})
-        chosen.append(w_s.key)
-        remaining = [c for c in remaining if c.key != w_s.key]
-        current, cur_spec = w_rf.result, w_spec
-        if verbose:
-            print(f"round {_round + 1}: chose {w_s.key} (dBIC {w_rf.bic - bic_cur:.1f})")
+        wm, wrep = good[0]
+        # 4. sets: mechanisms the data cannot tell apart from the winner
+        members = []
+        for m, rep in reps:
+            if m is wm:
+                continue
+            cosv = _cos(wrep.signature, rep.signature)
+            if cosv > set_cos:
+                members.append({"mechanism": m["mechanism"], "title": _mtitle(m["mechanism"]), "cosine": cosv,
+                                "term": rep.key, "delta_cv": rep.cv - wrep.cv,
+                                "delta_bic": rep.bic - wrep.bic})
+        # 5. the law within the winning mechanism
+        law = _choose_law(wm, wrep, forward, alpha)
+        if law["term"] is None:
+            rejected.append({"mechanism": wm["mechanism"], "reason": law["reason"]})
+            rd["stop"] = f"{wm['mechanism']}: {law['reason']}"
+            break
+        term_rep = law["refit"]
+        finding = {"round": rnd, "mechanism": wm["mechanism"], "title": _mtitle(wm["mechanism"]),
+                   "kind": MECHANISMS[wm["mechanism"]].kind if wm["mechanism"] in MECHANISMS else "physics",
+                   "term": law["term"], "term_title": forward.candidate(law["term"]).title,
+                   "flexible": forward.candidate(law["term"]).flexible, "law": law, "set": members,
+                   "p_bonferroni": wm["p_adjusted"], "cv_before": cur_cv, "cv_after": term_rep.cv}
+        if members:
+            finding["separating_experiment"] = _design.separating_experiment(
+                forward, cur_spec, current, wrep, [rep for m, rep in reps if m["mechanism"] in
+                                                   {x["mechanism"] for x in members}], fit, set_cos)
+            sets.append({"winner": wm["mechanism"], "members": members,
+                         "experiment": finding["separating_experiment"]})
+        findings.append(finding)
+        chosen.append(law["term"])
+        chosen_mechs.append(wm["mechanism"])
+        remaining = [c for c in remaining if (c.mechanism or c.key) != wm["mechanism"]]
+        current, cur_spec, cur_cv = term_rep.result, term_rep.spec, term_rep.cv
+        say(f"round {rnd}: chose {wm['mechanism']} as {law['term']} (CV {finding['cv_before']:.1f} -> {cur_cv:.1f})")
 
-    # 4. improvement
+    # 6. adequacy of the final model
     f_final_all = cur_spec.predict(current.values)
+    adq = adequacy(obs_fit, current.weighted_residuals, current.jacobian, alpha=a_adeq, window=window,
+                   n_null=n_null, seed=1) if chosen else adq0
     out = ~fit
     imp = _improve.compare(y_fit, s_fit, f_base_all[fit], f_final_all[fit], len(spec0.parameters),
                            len(cur_spec.parameters), y_all[out], s_all[out], f_base_all[out], f_final_all[out])
-    first = scores_first or []
-    detected = bool(chosen)
-    cand_by_key = {c.key: c for c in forward.candidates}
-    verdict = {
+    # 7. the held-out recordings judge
+    held = _held_out(obs, fit, y_all, s_all, f_base_all, f_final_all, a_adeq)
+    worse_held_out = bool(chosen and held and held["worse_after"])
+    # 8. stated inputs
+    try:
+        stated = _inputs.report(forward, lambda fw, p: cur_spec.predict(p, forward=fw), current.values, fit, s_fit,
+                                current.jacobian, [p.name for p in cur_spec.parameters])
+    except Exception as err:  # a model that cannot be rebuilt with other inputs: say so, do not fail
+        stated = [{"input": "-", "sentence": f"identifiability of the stated inputs not evaluated ({err})"}]
+    verdict = _verdict(forward, findings, rejected, adq0, adq, held, worse_held_out, chosen)
+    verdict.update({
         "forward_model": forward.name,
-        "missing_physics_detected": detected,
-        "message": ("missing physics detected: " + ", ".join(cand_by_key[k].title for k in chosen)) if detected else
-                   ("no missing physics detected: the residuals are consistent with the noise level"
-                    if not loc["significant"] else
-                    "misfit located, but no candidate term explains it significantly (unexplained discrepancy)"),
-        "chosen_terms": chosen,
-        "confounded": confounded,
+        "chosen_terms": [] if worse_held_out else chosen,
+        "refit_terms": chosen,
+        "chosen_mechanisms": [] if worse_held_out else chosen_mechs,
+        "findings": findings, "rejected": rejected, "sets": sets,
+        "confounded": [{"winner": s["winner"], "confounded_with": s["members"]} for s in sets],
         "alpha": alpha,
-        "decision_rule": "Bonferroni-adjusted score-test p < alpha and nested-refit BIC improvement; stepwise",
-        "baseline": base.to_dict(),
-        "final": current.to_dict(),
-        "final_parameter_names": cur_spec.parameters and [p.name for p in cur_spec.parameters],
-        "located": {"global": loc["global"], "test": loc["test"],
-                    "flagged": [g.to_dict() for g in loc["flagged"]],
+        "decision_rule": "mechanisms: score tests (smallest p of a mechanism's terms x their number), Bonferroni over "
+                         "mechanisms at alpha/2; a term is added only if it lowers the block cross-validated error by "
+                         f"> {cv_margin:g}; sets: fitted signatures with cosine > {set_cos:g}; law: likelihood ratio "
+                         "against the shape-flexible term; adequacy: Holm over chi-square, located windows, lag-1 "
+                         "structure and GP discrepancy at alpha/2; held-out recordings judge the refit",
+        "noise": {"estimated": noise_estimate is not None, "estimate": noise_estimate,
+                  "note": "recordings without a noise level: estimated without a model (differences to the line "
+                          "through the neighbours); p-values approximate" if noise_estimate else "as stated"},
+        "baseline": base.to_dict(), "final": current.to_dict(),
+        "final_parameter_names": [p.name for p in cur_spec.parameters],
+        "located": {"global": loc["global"], "test": loc["test"], "flagged": [g.to_dict() for g in loc["flagged"]],
                     "n_regions_tested": len(loc["regions"])},
-        "ranking": [dict(s.to_dict(), title=cand_by_key[s.key].title, decoy=cand_by_key[s.key].decoy,
-                         reason=s.reason) for s in first],
-        "rounds": rounds,
-        "improvement": imp,
+        "adequacy_baseline": _adq_summary(adq0), "adequacy_final": _adq_summary(adq),
+        "discrepancy": _gp_summary(adq["gp"], obs_fit, adq["gp_inputs"]),
+        "held_out": held, "stated_inputs": stated,
+        "ranking": [dict(s.to_dict(), title=forward.candidate(s.key).title, decoy=forward.candidate(s.key).decoy,
+                         mechanism=forward.candidate(s.key).mechanism, flexible=forward.candidate(s.key).flexible,
+                         reason=s.reason) for s in (scores_first or [])],
+        "rounds": rounds, "improvement": imp,
         "candidates": [c.describe() for c in forward.candidates],
         "wall_time_s": time.perf_counter() - t0,
         "model_error_floor": None if model_error is None else {
@@ -233,6 +377,204 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
             "rms": float(np.sqrt(np.mean(model_error ** 2))),
             "rms_over_noise_vs_measurement_noise_only":
                 _improve.rms((f_final_all - y_all)[fit]) / _improve.rms(noise_only[fit])},
-    }
+    })
     preds = {"before": f_base_all, "after": f_final_all}
-    return Diagnosis(verdict, base, current, loc, first, all_refits, imp, preds, obs, fit)
+    return Diagnosis(verdict, base, current, loc, scores_first or [], all_refits, imp, preds, obs, fit,
+                     adq["gp"], adq["locate"])
+
+
+# ----------------------------------------------------------------------------- steps
+def _mtitle(key):
+    return MECHANISMS[key].title if key in MECHANISMS else key
+
+
+def _cos(a, b) -> float:
+    na, nb = np.linalg.norm(a), np.linalg.norm(b)
+    return float(abs(a @ b) / (na * nb)) if na > 0 and nb > 0 else 0.0
+
+
+def _score(c, cur_spec, current, fit, f0, s_fit, r, Jth, fd_rel_step):
+    """Score test of one candidate (max over its nuisance grid, Bonferroni over the grid)."""
+    grid = list(c.grid) if (c.grid and c.nuisance) else [None]
+    best = None
+    for gval in grid:
+        nz = c.nuisance_values.copy()
+        if gval is not None:
+            nz[0] = gval
+
+        def fc(phi, nz=nz):
+            return cur_spec.predict(current.values, {c.key: np.concatenate([phi, nz])})[fit]
+
+        steps = np.array([fd_rel_step * p.scale for p in c.parameters])
+        Jc = finite_difference_jacobian(fc, c.null, steps, np.array([p.lower for p in c.parameters]),
+                                        np.array([p.upper for p in c.parameters]), f0=f0) / s_fit[:, None]
+        sides = [(+1 if p.initial == p.lower else -1) if p.initial in (p.lower, p.upper) else None
+                 for p in c.parameters]
+        s = _rank.score_test(r, Jth, Jc, one_sided=sides, key=c.key)
+        s.nuisance_at = nz
+        if best is None or s.statistic > best.statistic:
+            best = s
+    if len(grid) > 1:
+        best.p = min(1.0, best.p * len(grid))
+        best.note = (best.note + "; " if best.note else "") + (
+            f"max over {len(grid)} trial values of {c.nuisance[0].name} (best {best.nuisance_at[0]:g}), p x {len(grid)}")
+    return best
+
+
+def _refit_term(key, score, cur_spec, current, chosen, obs_fit, fit, s_fit, max_nfev, cv_blocks, forward):
+    c = forward.candidate(key)
+    spec = _Spec(forward, chosen + [key])
+    nz = getattr(score, "nuisance_at", c.nuisance_values) if score is not None else c.nuisance_values
+    x0 = np.concatenate([current.values, c.null, nz])
+    if score is not None and score.step_estimate is not None and score.identifiable:
+        lo = np.array([p.lower for p in c.parameters])
+        hi = np.array([p.upper for p in c.parameters])
+        x0[len(current.values): len(current.values) + c.q] = np.clip(c.null + score.step_estimate, lo, hi)
+    try:
+        res = _fit(spec, obs_fit, fit, s_fit, x0, max_nfev)
+    except Exception:  # a refit that fails is reported by its absence, not fatal
+        return None
+    dof = c.q + len(c.nuisance)
+    lr, p_lr = _rank.likelihood_ratio(current.chi2, res.chi2, dof, boundary=c.q == 1 and not c.nuisance and
+                                      c.one_sided[0])
+    f_new = spec.predict(res.values)[fit]
+    f_cur = cur_spec.predict(current.values)[fit]
+    sig = _rank.project_off(current.jacobian, ((f_new - f_cur) / s_fit)[:, None])[:, 0]
+    cv = _cv.cv_score(res.weighted_residuals, res.jacobian, cv_blocks)
+    return _Refit(key, spec, res, cv, sig, lr, dof, p_lr, _parameter_flags(c, res, [p.name for p in spec.parameters]))
+
+
+def _represent(m, cur_spec, current, chosen, obs_fit, fit, s_fit, max_nfev, cv_blocks, forward):
+    """Refits of a mechanism's terms (its flexible term and every library law); the representative
+    is the lowest-BIC refit without flagged parameters (``m["refits"]`` keeps them all)."""
+    refits = []
+    for s, c in m["members"]:
+        if not s.identifiable:
+            continue
+        rf = _refit_term(c.key, s, cur_spec, current, chosen, obs_fit, fit, s_fit, max_nfev, cv_blocks, forward)
+        if rf is not None:
+            refits.append(rf)
+    m["refits"] = refits
+    ok = [rf for rf in refits if not rf.flags]
+    return min(ok, key=lambda rf: rf.bic) if ok else None
+
+
+def _choose_law(m, rep, forward, alpha):
+    """The mechanism's library laws against its flexible term: what is reported as found."""
+    from scipy import stats
+
+    flex = next((rf for rf in m["refits"] if forward.candidate(rf.key).flexible), None)
+    forms = [rf for rf in m["refits"] if not forward.candidate(rf.key).flexible]
+    rows = []
+    for rf in forms:
+        row = {"term": rf.key, "title": forward.candidate(rf.key).title, "chi2": rf.result.chi2, "bic": rf.bic,
+               "cv": rf.cv, "flags": rf.flags}
+        if flex is not None:
+            q_extra = max(len(flex.spec.parameters) - len(rf.spec.parameters), 1)
+            lr = max(rf.result.chi2 - flex.result.chi2, 0.0)
+            row["vs_flexible"] = {"LR": lr, "dof": q_extra, "p": float(stats.chi2.sf(lr, q_extra))}
+        rows.append(row)
+    rows.sort(key=lambda r: r["bic"])
+    ok = [r for r in rows if not r["flags"]]
+    best = ok[0] if ok else None
+    out = {"forms": rows, "flexible": None if flex is None else {"term": flex.key, "chi2": flex.result.chi2,
+                                                                 "bic": flex.bic, "cv": flex.cv}}
+    if best is not None and (flex is None or best["vs_flexible"]["p"] >= alpha):
+        out.update(term=best["term"], refit=next(f for f in forms if f.key == best["term"]),
+                   library_form_adequate=True,
+                   reason="library law as good as the shape-flexible term" if flex is not None else "best law")
+        out["equally_compatible_laws"] = [r["term"] for r in ok[1:]
+                                          if (flex is None or r["vs_flexible"]["p"] >= alpha)
+                                          and r["bic"] - best["bic"] < 6.0]
+        return out
+    if flex is not None:
+        why = ("no library law of this mechanism fits as well as the shape-flexible term" if rows else
+               "the mechanism has no library law")
+        if rows and not ok:
+            why = "every library law of this mechanism has parameters at a bound or uncertain"
+        out.update(term=flex.key, refit=flex, library_form_adequate=False, reason=why, equally_compatible_laws=[])
+        return out
+    out.update(term=None, refit=None, library_form_adequate=False,
+               reason="the only laws of this mechanism have parameters at a bound or uncertain: not reported as found")
+    return out
+
+
+def _held_out(obs, fit, y, s, f0, f1, alpha):
+    from scipy import stats
+
+    out = ~fit
+    if not out.any():
+        return None
+    r0 = (f0[out] - y[out]) / s[out]
+    r1 = (f1[out] - y[out]) / s[out]
+    c0, c1, m = float(r0 @ r0), float(r1 @ r1), int(out.sum())
+    names = [o.name for o in obs if o.held_out]
+    return {"recordings": names, "points": m, "chi2_before": c0, "chi2_after": c1,
+            "p_before": float(stats.chi2.sf(c0, m)), "p_after": float(stats.chi2.sf(c1, m)),
+            "rms_before": _improve.rms(f0[out] - y[out]), "rms_after": _improve.rms(f1[out] - y[out]),
+            "worse_after": bool(c1 > 1.05 * c0 + 1.0), "misfit_after": bool(stats.chi2.sf(c1, m) < alpha)}
+
+
+def _adq_summary(a) -> dict:
+    return {"adequate": a["adequate"], "tests": a["tests"], "where": a["where"][:6],
+            "lag1": {k: v for k, v in a["lag1"].items() if k != "per_observation"}}
+
+
+def _gp_summary(gp, observations, names) -> dict:
+    out = {k: gp[k] for k in ("statistic", "p", "amplitude_sd", "length_scale", "significant", "method", "null_draws")}
+    out["inputs"] = names
+    out["regions"] = _gp.regions(observations, gp) if gp["significant"] else []
+    return out
+
+
+def _verdict(forward, findings, rejected, adq0, adq, held, worse_held_out, chosen) -> dict:
+    def describe(f):
+        s = f["title"]
+        law = f["law"]
+        if f["flexible"]:
+            s += " (no library law fits its shape: modelled by a flexible law)"
+        else:
+            s += f" (law: {f['term_title']}"
+            if law.get("equally_compatible_laws"):
+                s += "; equally compatible: " + ", ".join(forward.candidate(k).title for k in law["equally_compatible_laws"])
+            s += ")"
+        if f["kind"] == "artefact":
+            s += " [decoy: a test artefact, not material physics]"
+        elif f["kind"] == "input":
+            s += " [a stated input is wrong]"
+        if f["set"]:
+            s += "; cannot be told apart from " + ", ".join(x["title"] for x in f["set"])
+            exp = f.get("separating_experiment") or {}
+            if exp.get("best"):
+                s += f" - {exp['best']['description']} would separate them"
+        return s
+
+    held_note = ""
+    if held and worse_held_out:
+        held_note = (f"; the refit worsens the held-out recordings (chi2 {held['chi2_before']:.1f} -> "
+                     f"{held['chi2_after']:.1f} on {held['points']} points): not an improvement")
+    elif held and held["misfit_after"]:
+        held_note = (f"; the held-out recordings are still mispredicted (chi2 {held['chi2_after']:.1f} on "
+                     f"{held['points']} points)")
+    base_bad = not adq0["adequate"]
+    if not findings:
+        if base_bad or (held and held["misfit_after"]):
+            level = "unexplained"
+            where = _where(adq0["where"]) or (f"the held-out recordings {', '.join(held['recordings'])}" if held else "")
+            msg = f"unexplained discrepancy located at {where}: no candidate explains it"
+            if adq0["gp"]["significant"]:
+                msg += " (unknown physics of this shape: see the discrepancy figure)"
+            if rejected:
+                msg += "; " + "; ".join(f"{_mtitle(r['mechanism'])}: {r['reason']}" for r in rejected)
+        else:
+            level, msg = "none", "no discrepancy: the residuals are consistent with the noise level"
+        return {"level": level, "message": msg + held_note, "missing_physics_detected": False}
+    found = "; ".join(describe(f) for f in findings)
+    if worse_held_out:
+        return {"level": "unexplained", "missing_physics_detected": False,
+                "message": f"unexplained discrepancy: the candidate {found} improves the fit{held_note}"}
+    if adq["adequate"] and not (held and held["misfit_after"]):
+        return {"level": "explained", "missing_physics_detected": True, "message": f"explained: {found}{held_note}"}
+    where = _where(adq["where"]) or (f"the held-out recordings {', '.join(held['recordings'])}" if held else "")
+    return {"level": "partly", "missing_physics_detected": True,
+            "message": f"partly explained: {found}; a remaining misfit located at {where}{held_note}"}

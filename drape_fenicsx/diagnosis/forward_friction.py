@@ -1,23 +1,27 @@
 """Forward model of the pull-through friction rig: pull force vs speed at several conditions.
 
-Recordings: curves (``test = "friction_rig"``), x = speed (mm/s), y = pull force (N) of the
-pull-through bench (``friction_rig.PullThroughRig``: strip of L x W between two plates, friction
-on both faces: F = 2 A tau), conditions ``pressure_MPa``, ``temperature_C`` and optional
-``relative_angle_deg`` (fibre angle across the interface).
+Recordings: curves (``test = "friction_rig"``), x = pull speed (mm/s, > 0), y = pull force (N)
+of the pull-through bench (``friction_rig.PullThroughRig``: strip of L x W between two plates,
+friction on both faces: F = 2 A tau). Conditions (``CONDITIONS``): ``pressure_MPa`` (required),
+``temperature_C`` and ``relative_angle_deg`` (fibre angle across the interface, 0 .. 90).
 
-Diagnosing model: the closed form of the steady-sliding stress of the project's interface laws
-(``analytic_stress``), which ``friction_rig`` verifies against the FE contact code
-(``verify_against_fe_rig`` repeats that check for the laws used here). Baseline: Coulomb
-tau = mu p (one parameter). Candidate terms (all expressible on this rig):
+Diagnosing model: the closed form of the steady-sliding stress of the project's interface laws,
+which ``friction_rig`` verifies against the FE contact code (``verify_against_fe_rig`` repeats
+that check for the laws used here). Baseline: Coulomb tau = mu p (one parameter). Library laws:
 
     tau = f_orient * (mu + dmu_dT (T - T_ref) + mu_p p) p            (temperature, pressure, orientation)
-          + c_visc v                                                  (Hersey, seed 002)
-          + a_eta (p + p0)^b (v/h) / (1 + (C v/h)^(1-n))              (polymer, seed 000 eqs. 4-6)
+          + c_visc v                                                  (Hersey)
+          + a_eta (p + p0)^b (v/h) / (1 + (C v/h)^(1-n))              (polymer-film law, Cross viscosity)
           + tau0                                                      (adhesion)
     F   = 2 A tau + c_v2 v^2 + mu w_rel W_strip                      (decoys: drag, weight)
 
 with f_orient = 1 - r sin^2(2 dtheta) (``OrientationDependent``) and the polymer constants of
 ``PenaltyPolymer`` (p0 = 0.01 MPa, b = 0.5, h = 0.02 mm, C = 0.05 s, n = 0.4).
+
+Shape-flexible terms (``candidates.flexible``), smooth monotone ramps between knots at the
+recorded values of their variable: a stress g(log v) added to tau (rate), a friction change
+dmu(p) (pressure) and dmu(T) (temperature) multiplying p. Stated inputs: the contact area L W
+(as ``area_scale``) and the stated pressures (as ``pressure_scale``, a normal-load calibration).
 """
 
 from __future__ import annotations
@@ -27,19 +31,33 @@ import math
 import numpy as np
 
 from drape_fenicsx.calibration.core import Parameter
-from drape_fenicsx.diagnosis.candidates import ForwardModel, candidate
+from drape_fenicsx.diagnosis.candidates import ForwardModel, candidate, flexible, ramps
+from drape_fenicsx.diagnosis.recordings import ConditionSpec, Observation
 
 POLY = {"p0": 0.01, "b": 0.5, "h": 0.02, "C": 0.05, "n": 0.4}
 KEYS = ("rate_friction", "hydrodynamic_pressure", "temperature_friction", "adhesion", "orientation_friction",
         "pressure_friction", "velocity_squared_drag", "gravity")
+CONDITIONS = {"pressure_MPa": ConditionSpec("MPa", "contact pressure", 1e-9, 1e3, required=True),
+              "temperature_C": ConditionSpec("deg C", "interface temperature", -100.0, 600.0),
+              "relative_angle_deg": ConditionSpec("deg", "fibre angle across the interface", -90.0, 90.0)}
 
 
 def strip_weight_N(length_mm=40.0, width_mm=12.0, areal_weight_g_m2=743.0) -> float:
     return areal_weight_g_m2 * 1e-6 * length_mm * width_mm * 9.81e-3
 
 
+def _knots(values, q_max=3):
+    u = np.unique(np.round(np.asarray(values, float), 12))
+    if u.size < 2:
+        return None
+    q = min(q_max, u.size - 1)
+    return np.quantile(u, np.linspace(0.0, 1.0, q + 1))
+
+
 class FrictionRigModel(ForwardModel):
     """Closed-form pull-through rig (see module docstring)."""
+
+    INPUTS = {"area_scale": ("-", "the contact area L x W"), "pressure_scale": ("-", "the stated contact pressures")}
 
     def __init__(self, observations, *, length_mm=40.0, width_mm=12.0, T_ref_C=20.0, mu_initial=0.2,
                  areal_weight_g_m2=743.0):
@@ -48,18 +66,29 @@ class FrictionRigModel(ForwardModel):
         self.A = length_mm * width_mm
         self.T_ref = float(T_ref_C)
         self.W = strip_weight_N(length_mm, width_mm, areal_weight_g_m2)
+        self.inputs = {"area_scale": 1.0, "pressure_scale": 1.0}
         self.parameters = [Parameter("mu", float(mu_initial), 0.0, 2.0, "-", typical=0.1,
                                      description="Coulomb coefficient of the baseline")]
         self.candidates = [candidate(k) for k in KEYS]
-        self.candidates = [c.__class__(**{**c.__dict__, "decoy": c.decoy or k in ("gravity",)})
-                           for c, k in zip(self.candidates, KEYS)]
-        self._cond = []
-        for o in self.observations:
-            c = o.conditions
-            self._cond.append((float(c.get("pressure_MPa", np.nan)), float(c.get("temperature_C", self.T_ref)),
-                               float(c.get("relative_angle_deg", 0.0))))
-        if any(not np.isfinite(p) for p, _, _ in self._cond):
-            raise ValueError("friction rig recordings need a pressure_MPa condition")
+        obs = [o for o in self.observations if not o.held_out] or self.observations
+        p = [self._cond(o)[0] for o in obs]
+        T = [self._cond(o)[1] for o in obs]
+        v = np.concatenate([o.x for o in obs])
+        tau_typ = 0.05 * float(mu_initial) * float(np.mean(p))
+        self.knots = {"rate": _knots(np.log(v)), "pressure": _knots(p), "temperature": _knots(T)}
+        if self.knots["rate"] is not None:
+            self.candidates.append(flexible("rate", len(self.knots["rate"]) - 1, "MPa", tau_typ, sign=0,
+                                            what="an added stress g(log v)"))
+        if self.knots["pressure"] is not None:
+            self.candidates.append(flexible("pressure", len(self.knots["pressure"]) - 1, "-", 0.01, sign=0,
+                                            what="a friction change dmu(p)"))
+        if self.knots["temperature"] is not None:
+            self.candidates.append(flexible("temperature", len(self.knots["temperature"]) - 1, "-", 0.01, sign=0,
+                                            what="a friction change dmu(T)"))
+
+    def _cond(self, o):
+        c = o.conditions
+        return float(c["pressure_MPa"]), float(c.get("temperature_C", self.T_ref)), float(c.get("relative_angle_deg", 0.0))
 
     @staticmethod
     def polymer(p, v, a_eta):
@@ -69,22 +98,54 @@ class FrictionRigModel(ForwardModel):
     def stress(self, theta, terms, p, v, T, ang):
         t = lambda k: float(terms[k][0]) if k in terms else 0.0  # noqa: E731
         mu = theta[0] + t("temperature_friction") * (T - self.T_ref) + t("pressure_friction") * p
+        if "flex:pressure" in terms:
+            mu = mu + float(ramps(p, self.knots["pressure"]) @ terms["flex:pressure"])
+        if "flex:temperature" in terms:
+            mu = mu + float(ramps(T, self.knots["temperature"]) @ terms["flex:temperature"])
         f_or = 1.0 - t("orientation_friction") * math.sin(2.0 * math.radians(ang)) ** 2
         tau = f_or * mu * p + t("rate_friction") * v + self.polymer(p, v, t("hydrodynamic_pressure")) + t("adhesion")
+        if "flex:rate" in terms:
+            tau = tau + ramps(np.log(v), self.knots["rate"]) @ np.asarray(terms["flex:rate"], float)
         return tau
 
     def predict(self, theta, terms=None):
         terms = terms or {}
         out = []
-        for o, (p, T, ang) in zip(self.observations, self._cond):
-            tau = self.stress(theta, terms, p, o.x, T, ang)
-            F = 2.0 * self.A * tau
+        A = self.A * self.inputs["area_scale"]
+        for o in self.observations:
+            p, T, ang = self._cond(o)
+            tau = self.stress(theta, terms, p * self.inputs["pressure_scale"], o.x, T, ang)
+            F = 2.0 * A * tau
             if "velocity_squared_drag" in terms:
                 F = F + float(terms["velocity_squared_drag"][0]) * o.x ** 2
             if "gravity" in terms:
                 F = F + theta[0] * float(terms["gravity"][0]) * self.W
             out.append(F)
         return np.concatenate(out)
+
+    def design_changes(self) -> list[dict]:
+        """Curves that could be added: other pressures, temperatures, an orientation (``design``)."""
+        obs = [o for o in self.observations if not o.held_out]
+        base = obs[0]
+        p = [self._cond(o)[0] for o in obs]
+        T = [self._cond(o)[1] for o in obs]
+        out = []
+
+        def curve(desc, **cond):
+            c = {**base.conditions, **cond}
+            return {"description": desc, "conditions": c,
+                    "observations": [Observation("design", base.x, base.y, base.sigma, c, "curve", base.quantity,
+                                                 base.test, base.x_label, base.y_label)]}
+        out.append(curve(f"a curve at a higher contact pressure ({2 * max(p):.3g} MPa)", pressure_MPa=2 * max(p)))
+        out.append(curve(f"a curve at a lower contact pressure ({0.5 * min(p):.3g} MPa)", pressure_MPa=0.5 * min(p)))
+        out.append(curve(f"a curve at a higher temperature ({max(T) + 40:.0f} C)", temperature_C=max(T) + 40.0))
+        out.append(curve("a curve at +-45 deg relative fibre angle", relative_angle_deg=45.0))
+        fast = {"description": f"a curve to higher speeds (up to {4 * base.x.max():g} mm/s)"}
+        x = base.x * 4.0
+        fast["observations"] = [Observation("design", x, base.y, base.sigma, dict(base.conditions), "curve",
+                                            base.quantity, base.test, base.x_label, base.y_label)]
+        out.append(fast)
+        return out
 
 
 # ----------------------------------------------------------------------------- twin-experiment truth

@@ -23,6 +23,7 @@ Flags are reported with the sign of the mean residual (model above / below the d
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -158,3 +159,36 @@ def overlap(flagged_mask, true_mask) -> dict:
     inter, union = int(np.sum(a & b)), int(np.sum(a | b))
     return {"jaccard": inter / union if union else 1.0, "precision": inter / a.sum() if a.sum() else float("nan"),
             "recall": inter / b.sum() if b.sum() else float("nan")}
+
+
+def structure_test(observations, r) -> dict:
+    """Lag-one structure of the residuals: a smooth systematic misfit makes neighbours agree.
+
+    Neighbours are consecutive points of a curve (sorted by abscissa) and nearest points of a
+    field. Z = sum r_i r_j / sqrt(sum r_i^2 r_j^2) over the neighbour pairs is ~ N(0, 1) for
+    independent residuals; the test is one-sided (a misfit gives Z > 0).
+    """
+    from scipy import stats
+    from scipy.spatial import cKDTree
+
+    r = np.asarray(r, float)
+    num = den = 0.0
+    per, start = {}, 0
+    for o in observations:
+        rr = r[start:start + o.size]
+        if o.kind == "field" and o.coords is not None and o.size > 2:
+            _, idx = cKDTree(o.coords).query(o.coords, 2)
+            a, b = rr, rr[idx[:, 1]]
+        elif o.size > 2:
+            order = np.argsort(o.x, kind="stable")
+            a, b = rr[order][:-1], rr[order][1:]
+        else:
+            start += o.size
+            continue
+        num += float(np.sum(a * b))
+        den += float(np.sum(a * a * b * b))
+        per[o.name] = float(np.sum(a * b) / max(np.sqrt(np.sum(a * a * b * b)), 1e-300))
+        start += o.size
+    z = num / math.sqrt(den) if den > 0 else 0.0
+    return {"z": z, "p": float(stats.norm.sf(z)), "per_observation": per,
+            "test": "lag-one products of neighbouring residuals (one-sided)"}

@@ -112,14 +112,23 @@ def score_test(r, Jtheta, Jc, *, one_sided=None, identifiable_ratio: float = 1e-
     LM = float(proj @ proj)
     delta = np.linalg.lstsq(A, -pr, rcond=None)[0]   # step that reduces chi^2: r + A delta ~ P r - proj
     admissible = True
-    if one_sided is not None and len(one_sided) == 1 and one_sided[0] is not None and q == 1:
-        # one_sided[0] = +1: only phi > null allowed; -1: only phi < null
-        admissible = bool(np.sign(delta[0]) == one_sided[0]) if delta[0] != 0 else False
-        p = 0.5 * float(stats.chi2.sf(LM, 1)) if admissible else 1.0
-        if not admissible:
-            LM_reported = 0.0
+    sides = [x for x in (one_sided or []) if x is not None]
+    if one_sided is not None and len(sides) == len(one_sided) == Jc.shape[1] and len(set(sides)) == 1 and q >= 1:
+        # every parameter one-sided with the same sign (a viscosity, the coefficients of a monotone
+        # spline): the statistic over the admissible cone, LM = |P r|^2 - min_{s delta >= 0} |P r + A delta|^2
+        from scipy.optimize import nnls
+
+        sgn = sides[0]
+        d_cone, res = nnls(sgn * A, -pr)
+        delta = sgn * d_cone
+        LM = float(pr @ pr - res ** 2)
+        admissible = bool(np.any(d_cone > 0))
+        if q == 1:
+            p = 0.5 * float(stats.chi2.sf(LM, 1)) if admissible else 1.0   # chi-bar-square of a boundary null
         else:
-            LM_reported = LM
+            p = float(stats.chi2.sf(LM, q)) if admissible else 1.0         # conservative for the cone
+        proj = -(A @ delta)
+        LM_reported = LM if admissible else 0.0
     else:
         p = float(stats.chi2.sf(LM, q))
         LM_reported = LM

@@ -143,6 +143,7 @@ class Observation:
     frame: str = "reference"
     held_out: bool = False
     source: str = ""
+    entry: str = ""                  # where in the sidecar it is defined (for error messages)
 
     def __post_init__(self):
         self.x = np.asarray(self.x, float)
@@ -178,29 +179,15 @@ def noise_sigma(y, noise: NoiseSpec | dict | None, field_scale: bool = False):
 
 # ----------------------------------------------------------------------------- reading
 def _read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
-    if not path.is_file():
-        raise CaseError(str(path), "file", "data file not found", "an existing CSV next to the sidecar")
-    with open(path, newline="") as fh:
-        rows = [r for r in csv.reader(fh) if r and not r[0].startswith("#")]
-    if len(rows) < 2:
-        raise CaseError(str(path), "rows", "needs a header line and at least one data row")
-    return [h.strip() for h in rows[0]], rows[1:]
+    from drape_fenicsx.calibration.csvfile import read_table
+
+    return read_table(path)
 
 
 def _column(path, header, rows, name, key, numeric=True):
-    if name not in header:
-        raise CaseError(str(path), key, f"column {name!r} not in the CSV header", ", ".join(header))
-    j = header.index(name)
-    vals = [r[j].strip() for r in rows]
-    if not numeric:
-        return np.array(vals, dtype=object)
-    try:
-        out = np.array([float(v) for v in vals])
-    except ValueError:
-        raise CaseError(str(path), key, f"column {name!r} has non-numeric values", "numbers") from None
-    if not np.all(np.isfinite(out)):
-        raise CaseError(str(path), key, f"column {name!r} has non-finite values", "finite numbers")
-    return out
+    from drape_fenicsx.calibration.csvfile import column
+
+    return column(path, header, rows, name, key, numeric)
 
 
 def read_sidecar(path) -> dict:
@@ -208,7 +195,9 @@ def read_sidecar(path) -> dict:
     if not path.is_file():
         raise CaseError(str(path), "file", "sidecar not found", "an existing TOML file")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))
+    except UnicodeDecodeError as err:
+        raise CaseError(str(path), "file", f"not UTF-8 text ({err.reason})", "a UTF-8 TOML file") from None
     except tomllib.TOMLDecodeError as err:
         raise CaseError(str(path), "toml", f"not valid TOML: {err}") from None
     if data.get("format") != FORMAT:
@@ -246,7 +235,8 @@ def load_recording(sidecar) -> list[Observation]:
             xs, ys = x[m][order], y[m][order]
             s = sig[m][order] if sig is not None else noise_sigma(ys, spec.noise)
             out.append(Observation(f"{sidecar.stem}:{c.id}", xs, ys, s, dict(c.conditions), "curve", spec.y,
-                                   spec.test, f"{spec.x}", f"{spec.y}", None, "reference", c.held_out, file))
+                                   spec.test, f"{spec.x}", f"{spec.y}", None, "reference", c.held_out, file,
+                                   f"curves[{i}]"))
         unknown = sorted(set(ids) - {c.id for c in spec.curves})
         if unknown:
             raise CaseError(file, "curves", f"curve ids {unknown} in the CSV have no [[curves]] table",
@@ -268,7 +258,7 @@ def load_recording(sidecar) -> list[Observation]:
     s = noise_sigma(vals, spec.noise, field_scale=True) if spec.quantity not in ("scan", "wrinkle") else None
     return [Observation(f"{sidecar.stem}", np.arange(len(P), dtype=float), vals, s, dict(spec.conditions), "field",
                         spec.quantity, spec.test, "point", f"{spec.quantity} [{spec.units.value}]", P, spec.frame,
-                        spec.held_out, file)]
+                        spec.held_out, file, "")]
 
 
 def load_recordings(directory, test: str | None = None) -> list[Observation]:
@@ -284,6 +274,37 @@ def load_recordings(directory, test: str | None = None) -> list[Observation]:
         raise CaseError(str(d), "recordings", "no recordings found" + (f" for test {test!r}" if test else ""),
                         "*.toml sidecars of format 'drape-recording' with matching CSV files")
     return out
+
+
+# ----------------------------------------------------------------------------- conditions
+@dataclass(frozen=True)
+class ConditionSpec:
+    """A test condition a forward model reads from the recordings' ``conditions``."""
+
+    unit: str
+    what: str
+    lower: float = -math.inf
+    upper: float = math.inf
+    required: bool = False
+
+
+def check_conditions(observations, accepted: dict, test: str) -> None:
+    """CaseError (sidecar, key, allowed names/range) for unknown, missing or out-of-range conditions."""
+    names = ", ".join(f"{k} ({v.what}, {v.unit})" for k, v in accepted.items())
+    for o in observations:
+        where = f"{o.entry}.conditions" if o.entry else "conditions"
+        for k, v in o.conditions.items():
+            if k not in accepted:
+                raise CaseError(o.source or o.name, f"{where}.{k}", f"unknown condition {k!r} for a {test} recording",
+                                names)
+            c = accepted[k]
+            if not (c.lower <= v <= c.upper):
+                raise CaseError(o.source or o.name, f"{where}.{k}", f"{v:g} {c.unit} is out of range",
+                                f"{c.lower:g} .. {c.upper:g} {c.unit}")
+        for k, c in accepted.items():
+            if c.required and k not in o.conditions:
+                raise CaseError(o.source or o.name, f"{where}.{k}", f"missing condition {k!r} ({c.what})",
+                                f"{k} = <number in {c.unit}> in the conditions of every {test} recording")
 
 
 # ----------------------------------------------------------------------------- writing
