@@ -28,8 +28,9 @@ at ``phi_null`` (usually 0, a bound). Each ``Candidate`` carries
   (``[diagnosis] consent = [...]``), e.g. a clamp rotation on a clamp declared rigid.
 
 A mechanism of kind ``artefact`` stands for the test set-up rather than the material (a
-load-cell tare, drag of the rig): the verdict marks it as a decoy. Kind ``input`` stands for
-an error in a stated input (an areal weight).
+load-cell tare, a clamp rotation), and so does a law marked ``decoy`` within a physical
+mechanism (drag of the rig, quadratic in speed, is a law of the speed dependence): the verdict
+marks them as decoys. Kind ``input`` stands for an error in a stated input (an areal weight).
 
 Forward models declare the candidates they can express (``forward.candidates``, bound with
 model-specific scales and the flexible terms on the model's own variable ranges) and implement
@@ -63,7 +64,6 @@ MECHANISMS: dict[str, Mechanism] = {m.key: m for m in [
     Mechanism("temperature", "temperature dependence", "temperature"),
     Mechanism("orientation", "orientation-dependent friction", "relative fibre angle across the interface"),
     Mechanism("adhesion", "adhesion / tack", "a stress present at zero contact pressure"),
-    Mechanism("drag", "drag of the rig", "speed squared", kind="artefact"),
     Mechanism("weight", "self-weight error", "the self-weight load", kind="input"),
     Mechanism("large_shear", "shear stiffening at large shear angles", "shear angle beyond an onset"),
     Mechanism("small_shear", "initial shear rigidity (yarn crossover friction)", "small shear angles"),
@@ -184,7 +184,7 @@ LIBRARY: dict[str, Candidate] = {c.key: c for c in [
     Candidate("velocity_squared_drag", "inertial drag proportional to v^2",
               "a force quadratic in speed, as aerodynamic or inertial drag of the rig would give",
               (_p("c_v2", "N s^2/mm^2", 1e-3, description="drag coefficient"),), decoy=True,
-              signature="grows with the square of the speed", mechanism="drag"),
+              signature="grows with the square of the speed", mechanism="rate"),
     Candidate("gravity", "gravity / self-weight (areal weight error)",
               "the self-weight of the fabric is larger than assumed (areal weight scaled by 1 + w_rel)",
               (_p("w_rel", "-", 0.05, lower=-0.5, upper=2.0, description="relative weight error"),),
@@ -311,16 +311,34 @@ def hinges(z, knots, z_max) -> np.ndarray:
 
 
 def flexible(mechanism: str, q: int, unit: str, typical: float, sign: int = 1, description: str = "",
-             what: str = "") -> Candidate:
-    """The shape-flexible term of a mechanism: q basis coefficients (sign +1: >= 0, -1: <= 0, 0: free)."""
+             what: str = "", nuisance: tuple = (), grid: tuple = ()) -> Candidate:
+    """The shape-flexible term of a mechanism: q basis coefficients (sign +1: >= 0, -1: <= 0, 0: free),
+    optionally with nuisance parameters (e.g. an exponent of a scaling) tried on ``grid``."""
     lo, hi = (0.0, math.inf) if sign > 0 else ((-math.inf, 0.0) if sign < 0 else (-math.inf, math.inf))
     m = MECHANISMS[mechanism]
     pars = tuple(_p(f"a{j + 1}", unit, typical, lower=lo, upper=hi, description=f"coefficient {j + 1} of {what}")
                  for j in range(q))
-    return Candidate(f"flex:{mechanism}", f"{m.title} (shape-flexible)",
-                     description or f"a monotone spline in {m.acts_through}: {what}", pars,
-                     mechanism=mechanism, flexible=True, decoy=m.kind == "artefact",
+    suffix = "-" if sign < 0 else ""
+    return Candidate(f"flex:{mechanism}{suffix}", f"{m.title} (shape-flexible{', decreasing' if sign < 0 else ''})",
+                     description or f"a monotone spline in {m.acts_through}: {what}", pars, nuisance=tuple(nuisance),
+                     grid=tuple(grid), mechanism=mechanism, flexible=True, decoy=m.kind == "artefact",
                      signature=f"follows {m.acts_through}")
+
+
+def monotone_pair(mechanism: str, q: int, unit: str, typical: float, **kw) -> list[Candidate]:
+    """The increasing (``flex:<mechanism>``) and decreasing (``flex:<mechanism>-``) flexible terms."""
+    return [flexible(mechanism, q, unit, typical, sign=+1, **kw), flexible(mechanism, q, unit, typical, sign=-1, **kw)]
+
+
+def flex_coefficients(terms: dict, mechanism: str):
+    """The coefficient vector of a mechanism's flexible term in ``terms`` (either direction), or None."""
+    a = terms.get(f"flex:{mechanism}")
+    b = terms.get(f"flex:{mechanism}-")
+    if a is None and b is None:
+        return None
+    if a is None:
+        return np.asarray(b, float)
+    return np.asarray(a, float) if b is None else np.asarray(a, float) + np.asarray(b, float)
 
 
 @dataclass

@@ -11,8 +11,9 @@ returns a ``Diagnosis`` (JSON-able verdict + arrays for the report):
    off the fitted parameters (``rank``). A mechanism's p-value is the smallest of its terms'
    times their number; mechanisms are Bonferroni-corrected at alpha/2 (the other half of the
    false-alarm budget belongs to the adequacy tests). Each significant mechanism is refitted
-   with its flexible term and with each of its library laws; its representative is the lowest-BIC
-   refit whose parameters are not at a bound nor uncertain. A representative counts only if it
+   with its flexible term and with each of its library laws; its representative is the flexible
+   term (the mechanism is named by its signature), or for a mechanism without one its best law
+   whose parameters are not at a bound nor uncertain. A representative counts only if it
    lowers the cross-validated prediction error (``crossval``): a term is added only if it
    improves the prediction of data it was not fitted to, not only the BIC; among those the
    lowest BIC wins.
@@ -308,8 +309,10 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
             rd["stop"] = f"{wm['mechanism']}: {law['reason']}"
             break
         term_rep = law["refit"]
-        finding = {"round": rnd, "mechanism": wm["mechanism"], "title": _mtitle(wm["mechanism"]),
-                   "kind": MECHANISMS[wm["mechanism"]].kind if wm["mechanism"] in MECHANISMS else "physics",
+        kind = MECHANISMS[wm["mechanism"]].kind if wm["mechanism"] in MECHANISMS else "physics"
+        if kind == "physics" and forward.candidate(law["term"]).decoy:
+            kind = "artefact"  # a decoy law of a physical mechanism (drag of the rig for the speed dependence)
+        finding = {"round": rnd, "mechanism": wm["mechanism"], "title": _mtitle(wm["mechanism"]), "kind": kind,
                    "term": law["term"], "term_title": forward.candidate(law["term"]).title,
                    "flexible": forward.candidate(law["term"]).flexible, "law": law, "set": members,
                    "p_bonferroni": wm["p_adjusted"], "cv_before": cur_cv, "cv_after": term_rep.cv}
@@ -334,7 +337,9 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
     imp = _improve.compare(y_fit, s_fit, f_base_all[fit], f_final_all[fit], len(spec0.parameters),
                            len(cur_spec.parameters), y_all[out], s_all[out], f_base_all[out], f_final_all[out])
     # 7. the held-out recordings judge
-    held = _held_out(obs, fit, y_all, s_all, f_base_all, f_final_all, a_adeq)
+    held = _held_out(obs, fit, y_all, s_all, f_base_all, f_final_all, a_adeq,
+                     _heldout_jacobian(spec0, base, fit, s_all), _heldout_jacobian(cur_spec, current, fit, s_all),
+                     base.covariance, current.covariance)
     worse_held_out = bool(chosen and held and held["worse_after"])
     # 8. stated inputs
     try:
@@ -455,6 +460,9 @@ def _represent(m, cur_spec, current, chosen, obs_fit, fit, s_fit, max_nfev, cv_b
         if rf is not None:
             refits.append(rf)
     m["refits"] = refits
+    flex = [rf for rf in refits if forward.candidate(rf.key).flexible]
+    if flex:  # the mechanism is named by its shape-flexible term (either direction of a monotone spline)
+        return min(flex, key=lambda rf: rf.bic)
     ok = [rf for rf in refits if not rf.flags]
     return min(ok, key=lambda rf: rf.bic) if ok else None
 
@@ -463,7 +471,8 @@ def _choose_law(m, rep, forward, alpha):
     """The mechanism's library laws against its flexible term: what is reported as found."""
     from scipy import stats
 
-    flex = next((rf for rf in m["refits"] if forward.candidate(rf.key).flexible), None)
+    flexes = [rf for rf in m["refits"] if forward.candidate(rf.key).flexible]
+    flex = min(flexes, key=lambda rf: rf.bic) if flexes else None
     forms = [rf for rf in m["refits"] if not forward.candidate(rf.key).flexible]
     rows = []
     for rf in forms:
@@ -499,7 +508,21 @@ def _choose_law(m, rep, forward, alpha):
     return out
 
 
-def _held_out(obs, fit, y, s, f0, f1, alpha):
+def _held_out_chi2(r, G, C):
+    """r^T (I + G C G^T)^-1 r: held-out residuals against noise plus the fitted parameters' uncertainty."""
+    S = np.eye(r.size)
+    if G is not None and C is not None and np.all(np.isfinite(C)):
+        S = S + G @ C @ G.T
+    return float(r @ np.linalg.solve(S, r))
+
+
+def _held_out(obs, fit, y, s, f0, f1, alpha, jac0=None, jac1=None, cov0=None, cov1=None):
+    """The held-out recordings before and after the refit.
+
+    chi2 = r^T (I + G C G^T)^-1 r with r the normalised prediction errors, G their weighted
+    sensitivities to the fitted parameters and C the parameters' covariance: a prediction is
+    judged against the noise and the uncertainty of the fit it comes from (chi2(m) if right).
+    """
     from scipy import stats
 
     out = ~fit
@@ -507,12 +530,27 @@ def _held_out(obs, fit, y, s, f0, f1, alpha):
         return None
     r0 = (f0[out] - y[out]) / s[out]
     r1 = (f1[out] - y[out]) / s[out]
-    c0, c1, m = float(r0 @ r0), float(r1 @ r1), int(out.sum())
+    c0 = _held_out_chi2(r0, jac0, cov0)
+    c1 = _held_out_chi2(r1, jac1, cov1)
+    m = int(out.sum())
     names = [o.name for o in obs if o.held_out]
     return {"recordings": names, "points": m, "chi2_before": c0, "chi2_after": c1,
             "p_before": float(stats.chi2.sf(c0, m)), "p_after": float(stats.chi2.sf(c1, m)),
             "rms_before": _improve.rms(f0[out] - y[out]), "rms_after": _improve.rms(f1[out] - y[out]),
+            "test": "r^T (I + G C G^T)^-1 r against chi2(points): noise and parameter uncertainty",
             "worse_after": bool(c1 > 1.05 * c0 + 1.0), "misfit_after": bool(stats.chi2.sf(c1, m) < alpha)}
+
+
+def _heldout_jacobian(spec, result, fit, s_all, fd_rel_step=1e-4):
+    """Weighted sensitivities of the held-out predictions to the fitted parameters (or None)."""
+    out = ~fit
+    if not out.any():
+        return None
+    steps = np.array([fd_rel_step * max(p.scale, 1e-12) for p in spec.parameters])
+    J = finite_difference_jacobian(lambda q: spec.predict(q)[out], result.values, steps,
+                                   np.array([p.lower for p in spec.parameters]),
+                                   np.array([p.upper for p in spec.parameters]))
+    return J / s_all[out][:, None]
 
 
 def _adq_summary(a) -> dict:

@@ -41,7 +41,8 @@ import numpy as np
 from drape_fenicsx.calibration.core import Parameter
 from drape_fenicsx.characterisation.bias_extension import (ZONE_A, ZONE_B, ideal_shear_angle, ideal_shear_rate,
                                                            locking_displacement, zone_areas)
-from drape_fenicsx.diagnosis.candidates import ForwardModel, candidate, flexible, hinges, ramps
+from drape_fenicsx.diagnosis.candidates import (ForwardModel, candidate, flex_coefficients, flexible, hinges,
+                                                monotone_pair, ramps)
 from drape_fenicsx.diagnosis.recordings import ConditionSpec, Observation
 from drape_fenicsx.errors import CaseError
 
@@ -118,8 +119,8 @@ class BiasExtensionIdealModel(ForwardModel):
         T = np.unique([self._temp(o) for o in fit])
         if T.size >= 2:
             self.T_knots = np.quantile(T, np.linspace(0, 1, min(3, T.size - 1) + 1))
-            self.candidates.append(flexible("temperature", self.T_knots.size - 1, "-", 0.01, sign=0,
-                                            what="relative change of tau with temperature"))
+            self.candidates += monotone_pair("temperature", self.T_knots.size - 1, "-", 0.01,
+                                             what="relative change of tau with temperature")
         loads = [0.0] + [2.0 * float(np.max(o.y)) / self._size(o)[0] for o in fit]
         self.load_knots = np.linspace(0.0, max(max(loads), 1e-9), 4)
         self.candidates.append(flexible("specimen_size", 3, "mm", 1.0, sign=+1,
@@ -157,8 +158,9 @@ class BiasExtensionIdealModel(ForwardModel):
             sat = np.stack([1.0 - np.exp(-g / math.radians(a)) for a in SMALL_SHEAR_DEG], axis=-1)
             tau = tau + sat @ np.asarray(terms["flex:small_shear"], float)
         scale = 1.0 + t("temperature_shear") * (T - self.T_ref)
-        if "flex:temperature" in terms:
-            scale = scale + float(ramps(T, self.T_knots) @ terms["flex:temperature"])
+        a = flex_coefficients(terms, "temperature")
+        if a is not None:
+            scale = scale + float(ramps(T, self.T_knots) @ a)
         tau = tau * scale + t("rate_shear") * gdot
         if "flex:shear_rate" in terms:
             tau = tau + ramps(np.log(np.maximum(gdot, 1e-12)), self.rate_knots) @ np.asarray(terms["flex:shear_rate"], float)

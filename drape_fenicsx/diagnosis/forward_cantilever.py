@@ -33,7 +33,7 @@ import math
 import numpy as np
 
 from drape_fenicsx.calibration.core import Parameter
-from drape_fenicsx.diagnosis.candidates import ForwardModel, candidate, flexible, ramps
+from drape_fenicsx.diagnosis.candidates import ForwardModel, candidate, flex_coefficients, flexible, monotone_pair, ramps
 from drape_fenicsx.diagnosis.recordings import ConditionSpec, Observation
 from drape_fenicsx.errors import CaseError
 from drape_fenicsx.units import STANDARD_GRAVITY_MM_S2 as G_MM_S2
@@ -96,8 +96,8 @@ class CantileverModel(ForwardModel):
         T = np.unique([self._T(o) for o in fit])
         if T.size >= 2:
             self.T_knots = np.quantile(T, np.linspace(0, 1, min(3, T.size - 1) + 1))
-            self.candidates.append(flexible("temperature", self.T_knots.size - 1, "-", 0.05, sign=0,
-                                            what="relative change of D with temperature"))
+            self.candidates += monotone_pair("temperature", self.T_knots.size - 1, "-", 0.05,
+                                             what="relative change of D with temperature")
 
     def _L(self, o):
         return float(o.conditions.get("overhang_mm", o.x.max())) * self.inputs.get("overhang_scale", 1.0)
@@ -174,8 +174,9 @@ class CantileverModel(ForwardModel):
         w = np.array([self._w(o) for o in obs]) * (1.0 + t("gravity"))
         T = np.array([self._T(o) for o in obs])
         D = float(theta[0]) * np.exp(-t("temperature_bending") * (T - self.T_ref))
-        if "flex:temperature" in terms:
-            D = D * np.maximum(1.0 + ramps(T, self.T_knots) @ np.asarray(terms["flex:temperature"], float), 1e-3)
+        a = flex_coefficients(terms, "temperature")
+        if a is not None:
+            D = D * np.maximum(1.0 + ramps(T, self.T_knots) @ a, 1e-3)
         s = t("nonlinear_bending")
         kc = t("nonlinear_bending", 1) if "nonlinear_bending" in terms else 1.0
         S, X, Z, M0 = self.solve(L, w, D, s, kc, terms.get("flex:bending_curvature"))

@@ -19,8 +19,10 @@ with f_orient = 1 - r sin^2(2 dtheta) (``OrientationDependent``) and the polymer
 ``PenaltyPolymer`` (p0 = 0.01 MPa, b = 0.5, h = 0.02 mm, C = 0.05 s, n = 0.4).
 
 Shape-flexible terms (``candidates.flexible``), smooth monotone ramps between knots at the
-recorded values of their variable: a stress g(log v) added to tau (rate), a friction change
-dmu(p) (pressure) and dmu(T) (temperature) multiplying p. Stated inputs: the contact area L W
+recorded values of their variable: a stress g(log v) (p / p_mean)^beta added to tau (rate; its
+first ramp rises from a tenth of the lowest speed, as a rate effect vanishes at rest;
+beta from 0, a pressure-independent film, to 1, a friction coefficient mu(v)), a friction
+change dmu(p) (pressure) and dmu(T) (temperature) multiplying p. Stated inputs: the contact area L W
 (as ``area_scale``) and the stated pressures (as ``pressure_scale``, a normal-load calibration).
 """
 
@@ -31,7 +33,7 @@ import math
 import numpy as np
 
 from drape_fenicsx.calibration.core import Parameter
-from drape_fenicsx.diagnosis.candidates import ForwardModel, candidate, flexible, ramps
+from drape_fenicsx.diagnosis.candidates import ForwardModel, candidate, flex_coefficients, monotone_pair, ramps
 from drape_fenicsx.diagnosis.recordings import ConditionSpec, Observation
 
 POLY = {"p0": 0.01, "b": 0.5, "h": 0.02, "C": 0.05, "n": 0.4}
@@ -46,7 +48,7 @@ def strip_weight_N(length_mm=40.0, width_mm=12.0, areal_weight_g_m2=743.0) -> fl
     return areal_weight_g_m2 * 1e-6 * length_mm * width_mm * 9.81e-3
 
 
-def _knots(values, q_max=3):
+def _knots(values, q_max=5):
     u = np.unique(np.round(np.asarray(values, float), 12))
     if u.size < 2:
         return None
@@ -77,14 +79,21 @@ class FrictionRigModel(ForwardModel):
         tau_typ = 0.05 * float(mu_initial) * float(np.mean(p))
         self.knots = {"rate": _knots(np.log(v)), "pressure": _knots(p), "temperature": _knots(T)}
         if self.knots["rate"] is not None:
-            self.candidates.append(flexible("rate", len(self.knots["rate"]) - 1, "MPa", tau_typ, sign=0,
-                                            what="an added stress g(log v)"))
+            # a rate effect vanishes at rest: the first ramp rises from a tenth of the lowest speed
+            self.knots["rate"] = np.concatenate([[self.knots["rate"][0] - math.log(10.0)], self.knots["rate"]])
+        self.p_mean = float(np.mean(p))
+        if self.knots["rate"] is not None:
+            beta = Parameter("beta", 0.0, 0.0, 1.0, "-", typical=0.1,
+                             description="pressure exponent of the rate effect (0: Hersey film, 1: mu(v))")
+            self.candidates += monotone_pair("rate", len(self.knots["rate"]) - 1, "MPa", tau_typ,
+                                             what="an added stress g(log v) (p / p_mean)^beta",
+                                             nuisance=(beta,), grid=(0.0, 0.5, 1.0))
         if self.knots["pressure"] is not None:
-            self.candidates.append(flexible("pressure", len(self.knots["pressure"]) - 1, "-", 0.01, sign=0,
-                                            what="a friction change dmu(p)"))
+            self.candidates += monotone_pair("pressure", len(self.knots["pressure"]) - 1, "-", 0.01,
+                                             what="a friction change dmu(p)")
         if self.knots["temperature"] is not None:
-            self.candidates.append(flexible("temperature", len(self.knots["temperature"]) - 1, "-", 0.01, sign=0,
-                                            what="a friction change dmu(T)"))
+            self.candidates += monotone_pair("temperature", len(self.knots["temperature"]) - 1, "-", 0.01,
+                                             what="a friction change dmu(T)")
 
     def _cond(self, o):
         c = o.conditions
@@ -98,14 +107,18 @@ class FrictionRigModel(ForwardModel):
     def stress(self, theta, terms, p, v, T, ang):
         t = lambda k: float(terms[k][0]) if k in terms else 0.0  # noqa: E731
         mu = theta[0] + t("temperature_friction") * (T - self.T_ref) + t("pressure_friction") * p
-        if "flex:pressure" in terms:
-            mu = mu + float(ramps(p, self.knots["pressure"]) @ terms["flex:pressure"])
-        if "flex:temperature" in terms:
-            mu = mu + float(ramps(T, self.knots["temperature"]) @ terms["flex:temperature"])
+        a = flex_coefficients(terms, "pressure")
+        if a is not None:
+            mu = mu + float(ramps(p, self.knots["pressure"]) @ a)
+        a = flex_coefficients(terms, "temperature")
+        if a is not None:
+            mu = mu + float(ramps(T, self.knots["temperature"]) @ a)
         f_or = 1.0 - t("orientation_friction") * math.sin(2.0 * math.radians(ang)) ** 2
         tau = f_or * mu * p + t("rate_friction") * v + self.polymer(p, v, t("hydrodynamic_pressure")) + t("adhesion")
-        if "flex:rate" in terms:
-            tau = tau + ramps(np.log(v), self.knots["rate"]) @ np.asarray(terms["flex:rate"], float)
+        a = flex_coefficients(terms, "rate")
+        if a is not None:
+            q = len(self.knots["rate"]) - 1
+            tau = tau + (ramps(np.log(v), self.knots["rate"]) @ a[:q]) * (p / self.p_mean) ** a[q]
         return tau
 
     def predict(self, theta, terms=None):

@@ -43,9 +43,10 @@ def report(forward, predict_with, p, fit_mask, sigma_fit, J_fit, parameter_names
         other = forward.with_inputs(**{name: value * (1.0 + rel_step)})
         g = (np.asarray(predict_with(other, p), float)[fit_mask] - f0) / (sigma_fit * np.log1p(rel_step))
         raw = float(np.linalg.norm(g))
+        shown = "" if unit == "-" else f" ({value:g} {unit})"
         if raw == 0 or not np.isfinite(raw):
             rows.append({"input": name, "value": value, "unit": unit, "what": what, "effect": "none",
-                         "detectable": False, "sentence": f"{what} ({value:g} {unit}) has no effect on these recordings"})
+                         "detectable": False, "sentence": f"{what}{shown} has no effect on these recordings"})
             continue
         Pg = project_off(J_fit, g[:, None])[:, 0]
         ratio = float(np.linalg.norm(Pg) / raw)
@@ -57,14 +58,15 @@ def report(forward, predict_with, p, fit_mask, sigma_fit, J_fit, parameter_names
         detectable = ratio >= RATIO_UNDETECTABLE
         if detectable:
             mde = POWER_80_AT_5PCT / float(np.linalg.norm(Pg))
-            sentence = (f"an error in {what} ({value:g} {unit}) is detectable from these recordings: about "
+            sentence = (f"an error in {what}{shown} is detectable from these recordings: about "
                         f"{100 * mde:.2g} % shows with 80 % power")
         else:
             mde = float("inf")
-            sentence = (f"an error in {what} ({value:g} {unit}) is NOT detectable from these recordings: the fitted "
+            sentence = (f"an error in {what}{shown} is NOT detectable from these recordings: the fitted "
                         f"parameters absorb it")
         if scal:
-            sentence += "; " + ", ".join(f"{s['parameter']} scales as {what}^{s['dlnp_dlnu']:.2f}" for s in scal)
+            sentence += "; with an error in it the fitted parameters scale as " + ", ".join(
+                f"{s['parameter']} ~ u^{s['dlnp_dlnu']:.2f}" for s in scal) + " (u: the true / stated ratio)"
         rows.append({"input": name, "value": value, "unit": unit, "what": what, "detectable": detectable,
                      "projected_ratio": ratio, "min_detectable_relative_error": mde, "parameter_scaling": scal,
                      "sentence": sentence})
