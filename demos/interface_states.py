@@ -1,51 +1,74 @@
 # # Interface physics on part level: infiltration state and temperature
 #
-# Seed 003 shows that the infiltration state of the ply-ply interface (dry, or wetted by
-# resin of 20 to 250 mPas) changes the relative slip between the plies of a formed part,
-# and seed 000 that the ply-ply friction of a thermoplastic stack depends on temperature.
-# This demo forms the same two-ply woven stack four times, changing only the ply-ply
-# interface law, and compares inter-ply slip, draw-in and punch force:
+# How much do the plies of a formed part slide over each other, and does it matter what is
+# between them? This demo forms the same two-ply woven stack four times over the hemisphere
+# tools of `demos/hemisphere.toml`, changing only the ply-ply interface law, and compares
+# inter-ply slip, draw-in and punch force. The wet-moulding paper shows that the infiltration
+# state of the interface (dry, or wetted by resin of 20 to 250 mPas) changes the relative
+# slip; the fibre-placement paper that the ply-ply friction of a thermoplastic stack depends
+# on temperature.
 #
 # | run | ply-ply interface |
 # |---|---|
-# | `dry` | seed 003 penalty + Cross-Coulomb law, preset "dry" |
+# | `dry` | penalty + Cross-Coulomb law of the wet-moulding paper, preset "dry" |
 # | `250 mPas` | the same law, preset "250 mPas" (fully wetted) |
-# | `160 C` | seed 000 Coulomb mu(T, v) table at a uniform 160 C |
+# | `160 C` | Coulomb mu(T, v) table of the fibre-placement paper at a uniform 160 C |
 # | `120 C` | the same table at 120 C (higher, rate-dependent friction) |
 #
-# **Approximation.** The issue asks for this on the double dome; our double-dome runs are
-# still far too slow at large stroke (see the issue notes), so the demo uses the
-# hemisphere tools of `demos/hemisphere.toml` with a 10 mm mesh and two 0.6 mm plies.
-# The mu(T, v) table of seed 000 is a documented placeholder (its figure's numbers are not
-# in the text), so the 160 C / 120 C difference shows the mechanism, not a measurement.
+# ## The interface laws
 #
-# Run: `mpirun -n 2 python demos/interface_states.py [element_size_mm]`.
+# A slave node of the upper ply at gap g above the lower ply's surface (normal n_m) slides by
+# s over the increment (tangential part of the relative motion). The Cross-Coulomb law has an
+# adhesive normal traction and a critical shear stress with a rate term,
+#
+# $$ p = -c_n g - d_n \dot g \;(g < 0), \qquad
+#    \tau_c = \mu\,\langle p\rangle + \eta(r)\,r, \qquad
+#    \eta(r) = \eta_\infty + \frac{\eta_0 - \eta_\infty}{1 + m\,r^{1-n}}, \quad r = |s|/\Delta t, $$
+#
+# the table law tau_c = mu(T, r) p interpolates measured friction coefficients over
+# temperature and slip rate. Either gives the traction p n_m - tau_c s/sqrt(|s|^2 + eps^2)
+# on the slave and its reaction on the master triangle (node-to-surface contact,
+# `drape_fenicsx.ply_contact`).
+#
+# The mu(T, v) table is a documented placeholder (the paper's figure's numbers are not in its
+# text), so the 160 C / 120 C difference shows the mechanism, not a measurement. The hemisphere
+# (10 mm mesh, two 0.6 mm plies) stands in for the double dome to keep the four runs short.
+#
+# ```bash
+# mpirun -n 2 python demos/interface_states.py [element_size_mm]
+# DRAPE_DEMO_QUICK=1 python demos/interface_states.py     # 20 mm mesh, 15 mm stroke (tests)
+# ```
+#
 # Units: mm, N, s, MPa, degrees Celsius.
 
 # +
-import copy
 import json
+import os
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import drape_fenicsx  # noqa: F401
 from mpi4py import MPI
 
-from drape_fenicsx.case import parse_case
+from drape_fenicsx.case import load_case
+from drape_fenicsx.case.build import build_simulation
 from drape_fenicsx.errors import ConvergenceError
-from drape_fenicsx.runner import build_simulation
 
 comm = MPI.COMM_WORLD
-here = Path(__file__).resolve().parent
-h = float(sys.argv[1]) if len(sys.argv) > 1 else 10.0
+quick = os.environ.get("DRAPE_DEMO_QUICK") == "1"  # reduced size (tests): 20 mm mesh, 15 mm stroke
+h = float(sys.argv[1]) if len(sys.argv) > 1 else (20.0 if quick else 10.0)
 out = Path("results") / "interface_states"
-base = tomllib.loads((here / "hemisphere.toml").read_text())
-base["mesh"]["element_size_mm"] = h
-base["plies"] = [dict(base["plies"][0], name="bottom", thickness_mm=0.6),
-                 dict(base["plies"][0], name="top", thickness_mm=0.6, fibre_angles_deg=[90.0, 180.0])]
-base["solver"]["friction_regularisation_mm"] = 0.05  # see demos/double_dome.toml: 0.01 mm made Newton crawl
+base = load_case(Path(__file__).resolve().parent / "hemisphere.toml")
+ply = base.plies[0]
+base = base.updated({"mesh.element_size_mm": h,
+                     "plies": [ply.model_copy(update={"name": "bottom", "thickness_mm": 0.6}),
+                               ply.model_copy(update={"name": "top", "thickness_mm": 0.6,
+                                                      "fibre_angles_deg": [90.0, 180.0]})],
+                     # see demos/double_dome.toml: 0.01 mm made Newton crawl
+                     "solver.friction_regularisation_mm": 0.05})
+if quick:
+    base = base.updated({"process.stroke_mm": 15.0, "tools.punch.motion.travel_mm": 15.0})
 # -
 
 # ## The four interface variants
@@ -55,9 +78,9 @@ base["solver"]["friction_regularisation_mm"] = 0.05  # see demos/double_dome.tom
 variants = {
     "dry": {"ply_ply": {"law": "cross_coulomb", "preset": "dry"}},
     "250 mPas": {"ply_ply": {"law": "cross_coulomb", "preset": "250 mPas"}},
-    "160 C": {"ply_ply": {"law": "coulomb_table", "preset": "seed000_placeholder"},
+    "160 C": {"ply_ply": {"law": "coulomb_table", "preset": "fibre_placement_placeholder"},
               "temperature": {"kind": "uniform", "value_C": 160.0}},
-    "120 C": {"ply_ply": {"law": "coulomb_table", "preset": "seed000_placeholder"},
+    "120 C": {"ply_ply": {"law": "coulomb_table", "preset": "fibre_placement_placeholder"},
               "temperature": {"kind": "uniform", "value_C": 120.0}},
 }
 
@@ -65,15 +88,11 @@ variants = {
 
 rows = []
 for label, v in variants.items():
-    data = copy.deepcopy(base)
-    data["name"] = "interface_" + label.replace(" ", "_")
-    data["interfaces"] = {"ply_ply": v["ply_ply"]}
-    if "temperature" in v:
-        data["temperature"] = v["temperature"]
     folder = out / label.replace(" ", "_")
-    data["output"] = {"directory": str(folder), "png": False, "vtx": False}
-    case, materials = parse_case(data, str(here / "hemisphere.toml"))
-    sim = build_simulation(case, materials, comm, progress=False)
+    case = base.updated({"name": "interface_" + label.replace(" ", "_"), "interfaces.ply_ply": v["ply_ply"],
+                         "temperature": v.get("temperature"),
+                         "output": {"directory": str(folder), "png": False, "vtx": False}})
+    sim = build_simulation(case, comm, progress=False)
     t0 = time.perf_counter()
     try:
         summary = sim.run()
@@ -93,8 +112,8 @@ for label, v in variants.items():
 
 # ## Report
 #
-# A markdown table and a bar chart of inter-ply slip and draw-in per variant
-# (seed 003 Fig. 5 style), in `results/interface_states/report.md`.
+# A markdown table and a bar chart of inter-ply slip and draw-in per variant (in the style of
+# Fig. 5 of the wet-moulding paper), in `results/interface_states/report.md`.
 
 if comm.rank == 0:
     import matplotlib

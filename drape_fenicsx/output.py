@@ -1,23 +1,27 @@
-"""Results folder: ParaView time series, CSV history, PNG picture, JSON summary.
+"""Results folder: formed plies (VTU/PVD/STL), VTX series, CSV history, figures, JSON summary.
 
 Layout of ``<directory>``:
   status.json          "running" while the run goes, then "complete" or "failed" (a run killed
                        by a signal stays "running": its pid and host are in the file)
-  fields_nodes.bp      VTX (ADIOS2) time series on the reference mesh: displacement,
-                       contact_pressure_MPa, shear_angle_nodal_deg, draw_in_mm
-  fields_cells.bp      VTX time series of cell fields: shear_angle_deg, fibre directions
+  plies/ply_<name>.pvd per ply, a time series of VTU files on the formed geometry with every
+                       output field (postprocess.series); ParaView, pyvista, meshio
+  structural/          ply_<name>.vtu / .stl (the formed plies at the end), structural.csv and
+                       the Abaqus include structural.inp (postprocess.export)
+  fields_nodes.bp      VTX (ADIOS2) time series on the flat reference mesh: displacement,
+                       contact_pressure_MPa, draw_in_mm (ParaView: ADIOS2VTXReader, then
+                       "Warp By Vector" with displacement; Python: the adios2 package)
+  fields_cells.bp      VTX time series of cell fields: shear_angle_deg
   history.csv          one row per converged increment (time, stroke, forces, Newton its)
-  shear_angle.png      final shear angle on the deformed blank (pyvista, off-screen)
-  summary.json         written last, only when the run completed
+  report.html / .md    the forming report with its figures (*.png) and report_summary.json
+  shear_angle.png      shear angle of every ply, one panel each
+  summary.json         written last, only when the run completed; wall_time_s covers the
+                       increments only, wall_time_startup_s / _postprocess_s / _total_s the rest
   checkpoints/         restart data every [output] checkpoint_every increments
                        (drape_fenicsx/checkpoint.py); interrupted_<k>/ the field series of
                        an interrupted run, kept aside by ``drape run --resume``
 A folder is complete only when status.json says so and summary.json exists; an
 interrupted or failed run never leaves a summary.json behind. Every small file is written
 to a temporary name and renamed (os.replace), so no file is ever half-written.
-
-ParaView: open fields_nodes.bp (ADIOS2VTXReader), apply "Warp By Vector" with
-``displacement`` to see the formed shape.
 """
 
 from __future__ import annotations
@@ -74,9 +78,10 @@ class ResultsWriter:
         if self.rank == 0:
             self.dir.mkdir(parents=True, exist_ok=True)
             (self.dir / "summary.json").unlink(missing_ok=True)  # first: nothing may look finished
-            for stale in ("history.csv", "shear_angle.png", "report.md", "report.html",
-                          "report_summary.json", "force_stroke.png"):
+            for stale in ("history.csv", "report.md", "report.html", "report_summary.json"):
                 (self.dir / stale).unlink(missing_ok=True)
+            for png in self.dir.glob("*.png"):  # the figures of an earlier run
+                png.unlink(missing_ok=True)
             for tmp in self.dir.glob("*.tmp*"):  # leftovers of a killed run
                 if tmp.is_file():
                     tmp.unlink(missing_ok=True)
@@ -193,40 +198,33 @@ def _json_default(o):
     return str(o)
 
 
-def gather_deformed_triangles(ply, cell_values=None):
-    """Deformed triangles of all ranks on rank 0: (points (3Nc, 3), faces, values) or None."""
-    msh = ply.mesh
-    n_cells = msh.topology.index_map(2).size_local
-    V = ply.V
-    cells_dofs = V.dofmap.list[:n_cells]
-    X = ply.reference_points()
-    U = ply.u.x.array.reshape(-1, 3)
-    pts = (X + U)[cells_dofs].reshape(-1, 3)
-    vals = None if cell_values is None else np.asarray(cell_values)[:n_cells]
-    all_pts = msh.comm.gather(pts, root=0)
-    all_vals = msh.comm.gather(vals, root=0)
-    if msh.comm.rank != 0:
-        return None
-    pts = np.concatenate(all_pts)
-    vals = None if cell_values is None else np.concatenate(all_vals)
-    nc = pts.shape[0] // 3
-    faces = np.hstack([np.full((nc, 1), 3), np.arange(3 * nc).reshape(nc, 3)]).ravel()
-    return pts, faces, vals
+def process_start_time() -> float:
+    """Wall-clock time (epoch s) at which this process started (Linux /proc; else this module's import)."""
+    try:
+        ticks = int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19])
+        boot = next(float(line.split()[1]) for line in Path("/proc/stat").read_text().splitlines()
+                    if line.startswith("btime"))
+        return boot + ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return _IMPORTED
 
 
-def render_cell_field_png(path, triangles, title: str, label: str, clim=None, cmap="viridis"):
-    """Render a cell field on the deformed blank off-screen (rank 0 only)."""
-    os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
-    import pyvista as pv
+_IMPORTED = time.time()
 
-    pts, faces, vals = triangles
-    poly = pv.PolyData(pts, faces)
-    poly.cell_data[label] = vals
-    plotter = pv.Plotter(off_screen=True, window_size=(1200, 900))
-    plotter.add_mesh(poly, scalars=label, cmap=cmap, clim=clim, show_edges=False,
-                     scalar_bar_args={"title": label})
-    plotter.add_text(title, font_size=12)
-    plotter.view_isometric()
-    plotter.camera.elevation = 25
-    plotter.screenshot(str(path))
-    plotter.close()
+
+def wall_time_breakdown(stepping_start: float, post_start: float) -> dict:
+    """The wall-time keys of summary.json (s; ``time.perf_counter`` marks of this process).
+
+    wall_time_s, already in the summary, covers the increments only (with the runs a
+    ``--resume`` continued); this adds start-up (process start to the first increment:
+    imports, mesh, form compilation), post-processing (figures, report, export) and the total.
+    """
+    now = time.perf_counter()
+    total = time.time() - process_start_time()
+    startup = total - (now - stepping_start)
+    return {"wall_time_startup_s": startup, "wall_time_postprocess_s": now - post_start,
+            "wall_time_total_s": total,
+            "wall_time_note": "wall_time_s = the increments only (with the runs a --resume continued); "
+                              "start-up (process start to the first increment: imports, mesh, form compilation) "
+                              "and post-processing (figures, report, export) are wall_time_startup_s and "
+                              "wall_time_postprocess_s; wall_time_total_s = this process from its start"}

@@ -53,10 +53,15 @@ from petsc4py import PETSc
 from scipy.spatial import cKDTree
 
 from drape_fenicsx.forms import contact
+from drape_fenicsx.terms.base import State, Term
 
 
-class PlyContact:
-    """Contact between all plies of a ``Laminate``.
+class PlyContact(Term):
+    """Contact between all plies of a ``Laminate``, a term of the ``FormingModel``.
+
+    It is assembled outside UFL (``add_residual``, ``jacobian_values``), so its ``residual`` is
+    None; the hooks re-pair slaves and masters at the start of every increment, project them
+    before every residual evaluation and record pressure, gap and slip when a step is accepted.
 
     Args:
         laminate: the stack.
@@ -65,6 +70,8 @@ class PlyContact:
         k_n: penalty (N/mm^3); eps: friction regularisation (mm, or a UFL v_eps * dt); dt: the model's dt Constant.
         reach: a slave looks for a master within reach * (t_s + t_m) + h of its position.
     """
+
+    name = "ply_contact"
 
     def __init__(self, laminate, law, k_n: float, eps: float, dt, h: float, reach: float = 3.0,
                  friction_model: str = "regularised", jit_options=None, edge_tolerance: float = 0.25,
@@ -92,7 +99,30 @@ class PlyContact:
         self.pairs = None
         self.stats = {}
         self.slip_accumulated = np.zeros(self.n_owned)
-        self._prev_x = None
+        self.pattern_version = 0
+
+    # ------------------------------------------------------------------ term hooks
+    def start_increment(self, t_new, dt):
+        self.new_increment()  # re-pair slaves and masters where the plies are now
+
+    def update(self):
+        if self.pairs is not None:
+            self.update_fields()
+
+    def accept(self):
+        self.update_fields()
+        self.record()
+
+    def state(self) -> State:
+        slip = np.zeros(self.n_local)
+        slip[: self.n_owned] = self.slip_accumulated
+        st = State(nodal={"slip_accumulated": (self.V, slip.reshape(-1, 1))})
+        return st.add("t_hist", self.t_hist) if self.t_hist is not None else st
+
+    def restore(self, state: State):
+        self.slip_accumulated = np.asarray(state.nodal["slip_accumulated"][1]).ravel()[: self.n_owned].copy()
+        if self.t_hist is not None:
+            state.put("t_hist", self.t_hist)
 
     # ------------------------------------------------------------------ static data
     def _gather_static(self):
@@ -178,12 +208,10 @@ class PlyContact:
         self._D = fem.Function(T3)
         self._p = fem.Function(P1, name="ply_contact_pressure_MPa")
         self._g = fem.Function(P1, name="ply_gap_mm")
-        self._slip = fem.Function(V)
         self._f_expr = fem.Expression(f, pts, jit_options=jit_options)
         self._D_expr = fem.Expression(D, T3.element.interpolation_points, jit_options=jit_options)
         self._p_expr = fem.Expression(self.active * p, P1.element.interpolation_points, jit_options=jit_options)
         self._g_expr = fem.Expression(gap, P1.element.interpolation_points, jit_options=jit_options)
-        self._slip_expr = fem.Expression(slip, pts, jit_options=jit_options)
         if self.t_hist is not None:
             self._tf_expr = fem.Expression(self.active * t_f, pts, jit_options=jit_options)
             self._tf_new = fem.Function(V)
@@ -264,7 +292,7 @@ class PlyContact:
         shape = (nodes.shape[0], 4, 4, 3, 3)  # (pair, row node a, col node b, row comp, col comp)
         rows = 3 * nodes[:, :, None, None, None] + comp[None, None, None, :, None]
         cols = 3 * nodes[:, None, :, None, None] + comp[None, None, None, None, :]
-        self.pattern_version = getattr(self, "pattern_version", 0) + 1
+        self.pattern_version += 1
         self.coo_rows = np.broadcast_to(rows, shape).reshape(-1).astype(PETSc.IntType)
         self.coo_cols = np.broadcast_to(cols, shape).reshape(-1).astype(PETSc.IntType)
 
@@ -291,12 +319,9 @@ class PlyContact:
         self.tm.x.array[sl] = tm
         self.tm.x.scatter_forward()
         self.active.x.array[:] = 0.0
-        on = np.ones(sl.size)
-        if lam.activity is not None:  # both sides must take part (sequential forming)
-            act_layers = np.array(sorted(lam.active_layers))
-            on = (np.isin(lam.node_layer[sl], act_layers) &
-                  np.isin(self.tri_layer[self.pairs[ok]], act_layers)).astype(float)
-        self.active.x.array[sl] = on
+        act_layers = np.array(sorted(lam.active_layers))  # both sides must take part (sequential forming)
+        on = (np.isin(lam.node_layer[sl], act_layers) & np.isin(self.tri_layer[self.pairs[ok]], act_layers))
+        self.active.x.array[sl] = on.astype(float)
         self.active.x.scatter_forward()
 
     # ------------------------------------------------------------------ assembly
@@ -351,13 +376,30 @@ class PlyContact:
         """Contact pressure / gap / slip of the last converged state (owned slaves)."""
         self._p.interpolate(self._p_expr)
         self._g.interpolate(self._g_expr)
-        self._slip.interpolate(self._slip_expr)
         if self.t_hist is not None:
             self._tf_new.interpolate(self._tf_expr)
             self.t_hist.x.array[:] = self._tf_new.x.array
-        s = np.linalg.norm(self._slip.x.array.reshape(-1, 3)[: self.n_owned], axis=1)
-        self.slip_accumulated += np.where(self.active.x.array[: self.n_owned] > 0, s, 0.0)
+        self.slip_accumulated[self.slaves[self.pairs >= 0]] += self.interface_slip_increment()
         return self._p, self._g
+
+    def interface_slip_increment(self) -> np.ndarray:
+        """Slip (mm) of the paired owned slaves over the increment, for the output.
+
+        The path of the point under the slave over the master ply: the slave's projection on
+        its master triangle moves from xi_0 (start of the increment) to xi (now), i.e. by
+        |sum_j (xi_j - xi_0j) x_j| on the master's current surface. Not |dx_s - dx_m| (the
+        increment the friction law works on): the mid-surfaces are h = (t_s + t_m)/2 apart, and
+        where the stack turns by dtheta their offset h n turns with it, which moves x_s
+        against x_m by h dtheta without any sliding (0.5 mm on a dome wall turned by 1 rad).
+        """
+        xs, P, P0 = self._geometry
+        sl = self.slaves[self.pairs >= 0]
+        n0 = np.cross(P0[:, 1] - P0[:, 0], P0[:, 2] - P0[:, 0])
+        n0 /= np.linalg.norm(n0, axis=1)[:, None]
+        xi0 = np.clip(_barycentric_in_plane(self._x_start[self.global_nodes[sl]], P0, n0), -0.5, 1.5)
+        xi0 /= xi0.sum(axis=1)[:, None]  # as in _project
+        step = np.einsum("ni,nij->nj", self.xi - xi0, P)
+        return np.where(self.active.x.array[sl] > 0, np.linalg.norm(step, axis=1), 0.0)
 
 
 def _closest_points(p, tris):

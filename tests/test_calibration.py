@@ -15,7 +15,7 @@ from drape_fenicsx.calibration.core import (CalibrationProblem, Dataset, Lineari
                                             relative_noise)
 from drape_fenicsx.calibration.laws import ShearPolynomial, ShearTable, SofteningBendingLaw
 from drape_fenicsx.calibration.models import BiasExtensionModel, IdealBiasExtensionModel, MomentCurvatureModel
-from drape_fenicsx.calibration.report import card_from_woven, card_text, validate_card
+from drape_fenicsx.calibration.card import card_from_woven, card_text, validate_card
 from drape_fenicsx.materials import FibreTension, ShearLaw, WovenFabric
 
 BASE = WovenFabric((FibreTension(2000.0), FibreTension(2000.0)), ShearLaw((0.01,)))

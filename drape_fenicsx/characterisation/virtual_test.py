@@ -148,8 +148,12 @@ def friction_rig(card, pressures_MPa, speeds_mm_s, temperatures_C=(20.0,), *, le
                  comm=MPI.COMM_SELF) -> dict:
     import tomllib
 
-    from drape_fenicsx.case_interfaces import build_interface, validate_interface
+    from drape_fenicsx.case import Strict, validate
+    from drape_fenicsx.case.interfaces import InterfaceSpec
     from drape_fenicsx.friction_rig import PullThroughRig
+
+    class _InterfaceFile(Strict):  # the [interface] table of a tool in a case file
+        interface: InterfaceSpec
 
     path = Path(card)
     if not path.is_file():
@@ -160,21 +164,21 @@ def friction_rig(card, pressures_MPa, speeds_mm_s, temperatures_C=(20.0,), *, le
         raise CaseError(str(path), "toml", f"not valid TOML: {err}") from None
     if "interface" not in data:
         raise CaseError(str(path), "interface", "no [interface] table", "the keys of a tool's interface in a case file")
-    d = validate_interface(data["interface"], "interface", str(path))
+    spec = validate(_InterfaceFile, {"interface": data["interface"]}, "", str(path)).interface
     for key, vals in (("--pressures-MPa", pressures_MPa), ("--speeds-mm-s", speeds_mm_s)):
         for v in vals:
             _positive(v, key)
-    rig = PullThroughRig(build_interface(d), length_mm=length_mm, width_mm=width_mm, comm=comm)
+    rig = PullThroughRig(spec.build(), length_mm=length_mm, width_mm=width_mm, comm=comm)
     try:
         pts = rig.sweep(list(pressures_MPa), list(speeds_mm_s), list(temperatures_C))
     finally:
         rig.destroy()
-    return {"name": str(d.get("law")), "columns": {
+    return {"name": str(spec.law), "columns": {
         "pressure_MPa": [p.pressure_MPa for p in pts], "speed_mm_s": [p.speed_mm_s for p in pts],
         "temperature_C": [p.temperature_C for p in pts], "force_N": [p.pull_force_N for p in pts],
         "tau_MPa": [p.tau_MPa for p in pts], "mu": [p.mu for p in pts]},
         "comments": [f"virtual pull-through rig, strip {length_mm:g} x {width_mm:g} mm, both faces; law "
-                     f"{d.get('law')} from {card}"]}
+                     f"{spec.law} from {card}"]}
 
 
 TESTS = {"bias-extension": bias_extension, "picture-frame": picture_frame, "cantilever": cantilever,

@@ -329,36 +329,6 @@ def to_markdown(B) -> str:
     return "\n".join(L)
 
 
-def _inline(text: str) -> str:
-    """HTML of a paragraph: escaped, with **bold** spans."""
-    parts = html.escape(text).split("**")
-    return "".join(f"<strong>{p}</strong>" if i % 2 else p for i, p in enumerate(parts))
-
-
-def to_html(B, title: str) -> str:
-    css = ("body{font-family:sans-serif;max-width:72em;margin:1em auto;padding:0 1em;line-height:1.4}"
-           "table{border-collapse:collapse;margin:0.5em 0 1em;font-size:90%;display:block;overflow-x:auto}"
-           "th,td{border:1px solid #bbb;padding:0.2em 0.5em;text-align:left;vertical-align:top}"
-           "th{background:#eee}img{max-width:100%}")
-    out = [f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-           f"<style>{css}</style></head><body>"]
-    for b in B:
-        if b[0] in ("h1", "h2"):
-            out.append(f"<{b[0]}>{html.escape(b[1])}</{b[0]}>")
-        elif b[0] == "p":
-            out.append(f"<p>{_inline(b[1])}</p>")
-        elif b[0] == "table":
-            out.append("<table><thead><tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in b[1]) +
-                       "</tr></thead><tbody>")
-            out += ["<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in b[2]]
-            out.append("</tbody></table>")
-        elif b[0] == "img":
-            out.append(f"<figure><img src='{html.escape(b[1])}' alt='{html.escape(b[2])}'>"
-                       f"<figcaption>{html.escape(b[2])}</figcaption></figure>")
-    out.append("</body></html>")
-    return "\n".join(out)
-
-
 def write_report(d, directory, title: str = "Model discrepancy diagnosis", extra: dict | None = None) -> dict:
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
@@ -370,6 +340,8 @@ def write_report(d, directory, title: str = "Model discrepancy diagnosis", extra
     (out / "verdict.json").write_text(json.dumps(v, indent=1, default=_json_default))
     B = blocks(d, figs, title)
     (out / "report.md").write_text(to_markdown(B))
-    (out / "report.html").write_text(to_html(B, title))
+    from drape_fenicsx.postprocess.page import markdown_to_html  # the package's one HTML renderer
+
+    (out / "report.html").write_text(markdown_to_html(to_markdown(B), title))
     return {"verdict": str(out / "verdict.json"), "markdown": str(out / "report.md"), "html": str(out / "report.html"),
             "figures": v["figures"]}

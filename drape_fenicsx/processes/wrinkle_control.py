@@ -1,6 +1,6 @@
-"""Wrinkle control at the blank corners (seed 001 sec. 6.2): forces, springs, blank holders.
+"""Wrinkle control at the blank corners (the membrane-preforming report sec. 6.2): forces, springs, blank holders.
 
-Seed 001 pulls the corners of a [0, 90] blank outwards during press forming in three ways
+The membrane-preforming report pulls the corners of a [0, 90] blank outwards during press forming in three ways
 (its Fig. 23): a force applied directly (Fig. 25), springs attached to the corners with a
 free length of 50 mm and no pretension (Fig. 26), and blank holders on the corners whose
 normal force gives a Coulomb friction force with mu = 0.3 (Fig. 28).
@@ -17,7 +17,7 @@ nodal values. Hence
   pushes unless ``tension_only``, where the force is max(k (l - l0) + T0, 0) smoothed
   over 1e-3 N). Newton gets the exact spring stiffness from ``ufl.derivative``.
 
-Seed 001 stiffens the corner elements ten times for stability; here the load is spread
+The membrane-preforming report stiffens the corner elements ten times for stability; here the load is spread
 over the ``radius_mm`` neighbourhood of the corner instead (``corner_nodes``), which
 serves the same purpose without changing the material.
 
@@ -33,7 +33,9 @@ from dolfinx import fem
 from dolfinx.fem import petsc as fem_petsc
 from petsc4py import PETSc
 
+from drape_fenicsx.forms.quadrature import dx_vertex
 from drape_fenicsx.tables import Table1D
+from drape_fenicsx.terms.base import Term
 from drape_fenicsx.tools import RoundedBox, Tool
 
 
@@ -62,7 +64,7 @@ def corner_nodes(ply, corners_xy, radius_mm: float = 0.0, layers=None) -> list[n
     within that distance. ``layers``: layer indices of a stack (default all).
     """
     X = ply.reference_points()
-    node_layer = getattr(ply, "node_layer", np.zeros(X.shape[0], dtype=np.int32))
+    node_layer = ply.node_layer
     layers = sorted(set(node_layer.tolist())) if layers is None else list(layers)
     comm = ply.mesh.comm
     out = []
@@ -92,7 +94,7 @@ def _as_table(value) -> Table1D:
     return Table1D((0.0, 1e12), (float(value), float(value)))
 
 
-class NodalForces:
+class NodalForces(Term):
     """Dead nodal loads: F(t) * direction on every node of each group (N per node group).
 
     groups: list of local node arrays; directions: one unit vector per group; force: a number
@@ -118,18 +120,20 @@ class NodalForces:
             n = comm.allreduce(int((g < n_owned).sum()))
             arr[g] += d / max(n, 1)
         self.F = fem.Constant(model.ply.mesh, 0.0)
-        self.total_form = [fem.form(self.F * self.weight * self.dirfield[i] * model.dxv) for i in range(3)]
-        return -self.F * self.weight * ufl.dot(self.dirfield, model.v) * model.dxv
+        dxv = dx_vertex(model.ply.mesh)
+        self.total_form = [fem.form(self.F * self.weight * self.dirfield[i] * dxv) for i in range(3)]
+        self.residual = -self.F * self.weight * ufl.dot(self.dirfield, model.v) * dxv
+        return self.residual
 
-    def set_time(self, t):
-        self.F.value = float(self.force(t))
+    def start_increment(self, t_new, dt):
+        self.F.value = float(self.force(t_new))
 
     def total_force(self, model) -> np.ndarray:
         """Sum of the applied nodal forces (N)."""
         return np.array([model._sum(f) for f in self.total_form])
 
 
-class NodalSprings:
+class NodalSprings(Term):
     """Linear springs from nodes to fixed anchors (module docstring).
 
     nodes: local node indices (owned and ghost); anchors: (n, 3) anchor points (mm), one per
@@ -173,12 +177,11 @@ class NodalSprings:
         self.length_expr, self.tension_expr = length, tension
         # residual: force on the node is -tension * r/length (towards the anchor)
         f_node = tension * r / length
-        self.force_forms = [fem.form(self.weight * f_node[i] * model.dxv) for i in range(3)]
+        dxv = dx_vertex(mesh)
+        self.force_forms = [fem.form(self.weight * f_node[i] * dxv) for i in range(3)]
         self._fields = fields
-        return self.weight * ufl.dot(f_node, model.v) * model.dxv
-
-    def set_time(self, t):
-        pass
+        self.residual = self.weight * ufl.dot(f_node, model.v) * dxv
+        return self.residual
 
     def spring_state(self, model):
         """(length mm, tension N) of every local spring node (evaluated at the current state)."""
@@ -208,7 +211,7 @@ def _outward(ply, corners_xy):
 
 def corner_springs(ply, corners_xy, stiffness, free_length=50.0, pretension=0.0, radius_mm=0.0, layers=None,
                    directions=None, tension_only=False) -> NodalSprings:
-    """One spring per corner (seed 001 Fig. 23b), anchored ``free_length`` mm outwards.
+    """One spring per corner (the membrane-preforming report Fig. 23b), anchored ``free_length`` mm outwards.
 
     The anchor lies in the blank plane along the outward diagonal (or ``directions``) so the
     spring is exactly at its free length at the start (tension = pretension). A corner's
@@ -232,7 +235,8 @@ def corner_springs(ply, corners_xy, stiffness, free_length=50.0, pretension=0.0,
 
 
 def corner_forces(ply, corners_xy, force, radius_mm=0.0, layers=None, directions=None) -> NodalForces:
-    """Outward in-plane force at each corner (seed 001 Fig. 23a); force: N or Table1D over time."""
+    """Outward in-plane force at each corner (the membrane-preforming report Fig. 23a); force: N or
+    Table1D over time."""
     groups = corner_nodes(ply, corners_xy, radius_mm, layers)
     dirs = directions if directions is not None else _outward(ply, corners_xy)
     return NodalForces(groups, dirs, force)
@@ -240,11 +244,11 @@ def corner_forces(ply, corners_xy, force, radius_mm=0.0, layers=None, directions
 
 def corner_blank_holders(corners_xy, half_size_mm, top_z_mm, normal_force_N, friction=0.3, gap_mm=0.2,
                          max_travel_mm=10.0, direction=(0.0, 0.0, -1.0)) -> list[Tool]:
-    """Blank holders on the corners (seed 001 Fig. 27): per corner a square pad (half size
+    """Blank holders on the corners (the membrane-preforming report Fig. 27): per corner a square pad (half size
     ``half_size_mm``) above the ply, its underside ``gap_mm`` above ``top_z_mm`` (the ply's
     upper surface), pressed along ``direction`` with ``normal_force_N`` (number or Table1D
     over time, > 0) onto the die under the blank (the counter surface, a tool of its own),
-    with Coulomb ``friction`` (seed 001: 0.3; give the die the same).
+    with Coulomb ``friction`` (the membrane-preforming report: 0.3; give the die the same).
     """
     force = _as_table(normal_force_N)
     tools = []
