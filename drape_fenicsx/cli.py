@@ -76,8 +76,13 @@ and judge the result on held-out recordings.
 The case file (TOML) sets [diagnosis] test = friction_rig | bias_extension | cantilever |
 forming, the baseline options ([model], e.g. a calibrated card = "card.toml"), and optional
 [output] directory; paths are relative to the case file. Recordings are CSV files with TOML
-sidecars (format drape-recording v1); the conditions each test accepts are listed in
-drape_fenicsx/diagnosis/README.md. Without a [noise] table the noise level is estimated.
+sidecars (format drape-recording v1). Without a [noise] table the noise level is estimated.
+Conditions each test accepts in a curve's conditions table (any other name is an input error):
+  friction_rig    pressure_MPa (required), temperature_C, relative_angle_deg; x = speed_mm_s
+  bias_extension  width_mm, height_mm, speed_mm_s, temperature_C; x = crosshead displacement (mm)
+  cantilever      overhang_mm, temperature_C, areal_weight_g_m2; x = arc length s from the clamp (mm)
+  forming         punch_speed_mm_s (required), T_centre_C, T_edge_C
+Complete examples per test: drape_fenicsx/diagnosis/README.md.
 
 Writes verdict.json, report.md, report.html and figures. Example:
   drape diagnose demos/diagnose_friction.toml --recordings demos/recordings_friction

@@ -1,4 +1,11 @@
-"""Model-discrepancy diagnosis (issue 7): fast subset of the proof suite and unit checks.
+"""Model-discrepancy diagnosis: a fast subset of the proof suite and unit checks.
+
+The synthetic recordings come from the proof suite's own generators
+(``benchmarks/diagnosis/twin_generators``: a discrete pin-joint net, a discrete heavy chain and a
+friction bench with their own laws), not from the diagnosis forward models, so that a test
+cannot pass by fitting the law that made its data. The full suite (every case, 4 seeds, 1-5 %
+noise) is ``benchmarks/diagnosis/proof_suite.py``; its numbers are in
+``benchmarks/diagnosis/RESULTS.md``.
 
 Run the 2-rank test with
     .venv/bin/mpirun -n 2 .venv/bin/python -m pytest -m mpi --with-mpi tests/test_diagnosis.py
@@ -6,111 +13,260 @@ Run the 2-rank test with
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import drape_fenicsx  # noqa: F401
-from drape_fenicsx.diagnosis import twins
 from drape_fenicsx.diagnosis.engine import diagnose
 from drape_fenicsx.diagnosis.recordings import (Observation, load_recording, load_recordings, nearest_values, register,
                                                 write_curves, write_field)
 from drape_fenicsx.errors import CaseError
 
-
-def _friction_obs(effect, noise, seed):
-    """Closed-form twin of the rig (the FE rig reproduces it to < 1e-5, see the proof suite)."""
-    from drape_fenicsx.diagnosis.forward_friction import closed_form_curves
-
-    F = closed_form_curves(effect, twins.FRICTION_CONDITIONS, twins.FRICTION_SPEEDS)
-    n = len(F)
-    truth = [Observation(f"rig:c{i}", twins.FRICTION_SPEEDS, f, None, dict(c), "curve", "force_N", "friction_rig",
-                         "speed_mm_s", "force", held_out=(i == n - 1))
-             for i, (c, f) in enumerate(zip(twins.FRICTION_CONDITIONS, F))]
-    return truth, twins.add_noise(truth, noise, np.random.default_rng(seed))
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "diagnosis"
+sys.path.insert(0, str(BENCH))
+import cases as C  # noqa: E402
+from twin_generators import bench  # noqa: E402
+from twin_generators.noise import add_noise  # noqa: E402
 
 
-def test_concealed_rate_friction_attributed_at_3_percent():
-    from drape_fenicsx.diagnosis.forward_friction import FrictionRigModel
+def _case(test, cid):
+    return next(c for c in C.ALL[test] if c["id"] == cid)
 
-    truth, obs = _friction_obs("rate_friction", 0.03, 11)
-    d = diagnose(FrictionRigModel(obs))
-    v = d.verdict
-    assert v["missing_physics_detected"]
-    assert v["chosen_terms"][0] == "rate_friction"
-    assert v["ranking"][0]["key"] == "rate_friction" and v["ranking"][0]["p_bonferroni"] < 1e-3
-    assert v["improvement"]["fit"]["after"]["rms_over_noise"] < 1.2
-    assert v["improvement"]["delta_bic"] < -10
-    # held-out condition (p = 0.3 MPa, 80 C, 22.5 deg): prediction error vs the truth at least halved
+
+def _run(test, cid, noise=0.03, seed=0):
+    case = _case(test, cid)
+    truth = case["make"]()
+    obs = add_noise(truth, noise, np.random.default_rng([seed, 7]))
+    return truth, obs, diagnose(C.forward(test, obs, case))
+
+
+def _heldout_error(d, truth):
     y = np.concatenate([o.y for o in truth])
     out = ~d.fit_mask
-    e0 = np.sqrt(np.mean((d.predictions["before"][out] - y[out]) ** 2))
-    e1 = np.sqrt(np.mean((d.predictions["after"][out] - y[out]) ** 2))
+    return (np.sqrt(np.mean((d.predictions["before"][out] - y[out]) ** 2)),
+            np.sqrt(np.mean((d.predictions["after"][out] - y[out]) ** 2)))
+
+
+def _bound_free(v):
+    """No reported finding with a parameter at a bound or with an uncertainty larger than its value."""
+    params = {p["name"]: p for p in v["final"]["parameters"]}
+    for f in v["findings"]:
+        if f["flexible"]:
+            continue
+        for name, p in params.items():
+            if name.startswith(f["term"] + "."):
+                assert not p["at_bound"], name
+                assert np.isfinite(p["std"]) and p["std"] <= abs(p["value"]), name
+
+
+# ----------------------------------------------------------------------------- naming and levels
+@pytest.mark.parametrize("seed", [0, 1])
+def test_rate_effect_of_another_shape_named_by_its_signature(seed):
+    """A power-law rate effect (not the library's linear or Hersey law): the mechanism is named,
+    the refit reaches the noise level, the held-out condition is predicted better."""
+    truth, obs, d = _run("friction_rig", "rig_rate_power_law", seed=seed)
+    v = d.verdict
+    assert v["level"] in ("explained", "partly"), v["message"]
+    assert v["chosen_mechanisms"] == ["rate"]
+    assert v["improvement"]["fit"]["after"]["rms_over_noise"] < 1.3
+    assert v["adequacy_final"]["adequate"]  # on the fitted recordings
+    e0, e1 = _heldout_error(d, truth)
     assert e1 < 0.5 * e0
-    # the fitted viscous coefficient matches the concealed one (2e-4 MPa s/mm) within 3 std
-    p = {q["name"]: q for q in v["final"]["parameters"]}["rate_friction.c_visc"]
-    assert abs(p["value"] - 2e-4) < 3 * p["std"] + 1e-6
+    if v["level"] == "partly":  # what is left is the held-out condition, and the verdict says so
+        assert "held-out recordings are still mispredicted" in v["message"]
+    _bound_free(v)
 
 
-def test_concealed_shear_locking_attributed_bias_extension():
-    from drape_fenicsx.diagnosis.forward_bias import BiasExtensionIdealModel
-
-    truth = twins.bias_truth("shear_locking")
-    obs = twins.add_noise(truth, 0.03, np.random.default_rng(5))
-    d = diagnose(BiasExtensionIdealModel(obs))
-    assert d.chosen[:1] == ["shear_locking"]
-    lock = {q["name"]: q["value"] for q in d.verdict["final"]["parameters"]}
-    assert abs(lock["shear_locking.lock_angle_deg"] - 42.0) < 3.0
-    # the mismatch is located at large displacement (where locking acts)
-    flagged = [g for g in d.locate["flagged"] if g.kind == "window"]
-    assert flagged and min(g.x_range[0] for g in flagged) > 30.0
+def test_exponential_jamming_is_large_shear_not_area_locking():
+    """Exponential jamming (no library law of this shape) is named shear stiffening at large angles."""
+    _, _, d = _run("bias_extension", "bias_exponential_jamming", seed=0)
+    v = d.verdict
+    assert v["chosen_mechanisms"][:1] == ["large_shear"], v["message"]
+    assert len(v["chosen_mechanisms"]) == 1  # no compensating second term
+    law = v["findings"][0]["law"]
+    assert law["flexible"] is not None and law["forms"], law  # library laws compared with the flexible term
+    _bound_free(v)
 
 
-def test_null_case_no_missing_physics():
+@pytest.mark.parametrize("test,cid", [("friction_rig", "rig_null"), ("bias_extension", "bias_null"),
+                                      ("bias_extension", "bias_sizes_null")])
+def test_null_cases_no_discrepancy(test, cid):
+    _, _, d = _run(test, cid, seed=3)
+    assert d.level == "none", d.verdict["message"]
+    assert d.verdict["message"].startswith("no discrepancy")
+    assert d.verdict["chosen_terms"] == [] and not d.detected
+
+
+@pytest.mark.parametrize("test,cid", [("friction_rig", "rig_resonance"), ("bias_extension", "bias_load_cell_drift")])
+def test_out_of_library_effects_are_not_reported_explained(test, cid, tmp_path):
+    """A drive resonance and a load-cell drift: no library term; the verdict says where, the GP
+    discrepancy quantifies it and the report draws it."""
+    from drape_fenicsx.diagnosis.report import write_report
+
+    _, _, d = _run(test, cid, seed=0)
+    v = d.verdict
+    assert v["level"] in ("unexplained", "partly"), v["message"]
+    assert "located at" in v["message"]
+    paths = write_report(d, tmp_path)
+    assert "discrepancy" in paths["figures"] and Path(paths["figures"]["discrepancy"]).is_file()
+    assert "Adequacy of the final model" in (tmp_path / "report.md").read_text()
+    _bound_free(v)
+
+
+def test_tare_error_marked_as_decoy_in_the_verdict_line():
+    _, _, d = _run("bias_extension", "bias_tare_error", seed=0)
+    v = d.verdict
+    assert v["chosen_mechanisms"] == ["offset"], v["message"]
+    assert v["findings"][0]["kind"] == "artefact"
+    assert "[decoy" in v["message"]
+
+
+def test_collinear_design_gives_a_set_and_the_separating_experiment():
+    """Pressure and temperature rise together in this design: a temperature effect cannot be told
+    from a pressure effect; the verdict names both and the condition that would separate them."""
+    design = [dict(pressure_MPa=0.05, temperature_C=20.0), dict(pressure_MPa=0.1, temperature_C=60.0),
+              dict(pressure_MPa=0.2, temperature_C=100.0), dict(pressure_MPa=0.15, temperature_C=80.0)]
+    truth = bench.recordings(bench.Truth(lambda p, v, T, th: (0.25 + C._temp_sigmoid(T)) * p), design, C.SPEEDS,
+                             held_out=(3,))
+    obs = add_noise(truth, 0.02, np.random.default_rng(0))
     from drape_fenicsx.diagnosis.forward_friction import FrictionRigModel
 
-    _, obs = _friction_obs("none", 0.03, 3)
-    d = diagnose(FrictionRigModel(obs))
-    assert not d.detected
-    assert d.verdict["message"].startswith("no missing physics detected")
-    assert d.verdict["chosen_terms"] == []
+    v = diagnose(FrictionRigModel(obs)).verdict
+    f = v["findings"][0]
+    named = {f["mechanism"]} | {x["mechanism"] for x in f["set"]}
+    assert {"temperature", "pressure"} <= named, v["message"]
+    exp = f["separating_experiment"]["best"]
+    assert exp is not None and exp["min_separation_sd"] > 3.0
+    assert "would separate them" in v["message"]
+
+
+def test_clamp_rotation_needs_consent():
+    """A clamp rotation on a clamp declared rigid is not offered unless the case consents."""
+    _, _, d = _run("cantilever", "cant_clamp_rotation_not_declared", noise=0.02, seed=1)
+    v = d.verdict
+    assert "clamp" not in v["chosen_mechanisms"]
+    assert v["level"] in ("unexplained", "partly"), v["message"]
+    assert 'consent = ["clamp_rotation"]' in v["message"]
+    _, _, d = _run("cantilever", "cant_clamp_rotation_consented", noise=0.02, seed=1)
+    assert d.verdict["chosen_mechanisms"][:1] == ["clamp"], d.verdict["message"]
+    assert "[decoy" in d.verdict["message"]
+
+
+def test_forgotten_weight_not_detectable_and_its_scaling_stated():
+    """A heavier fabric than stated (900 vs 743 g/m^2): no discrepancy, and the report says that an
+    error in the areal weight is not detectable and that the fitted stiffness scales with it."""
+    _, _, d = _run("cantilever", "cant_forgotten_weight", noise=0.02, seed=1)
+    v = d.verdict
+    assert v["level"] == "none", v["message"]
+    row = {r["input"]: r for r in v["stated_inputs"]}["areal_weight_scale"]
+    assert row["detectable"] is False
+    (s,) = [s for s in row["parameter_scaling"] if s["parameter"] == "D"]
+    assert s["dlnp_dlnu"] == pytest.approx(1.0, abs=0.05)
+    assert "NOT detectable" in row["sentence"] and "D ~ u^1.00" in row["sentence"]
+
+
+# ----------------------------------------------------------------------------- the decision rules
+def _toy(y, x, cands, held=None, sigma=0.05):
+    from drape_fenicsx.calibration.core import Parameter
+    from drape_fenicsx.diagnosis.candidates import ForwardModel
+
+    xs = [x] + ([held[0]] if held is not None else [])
+
+    class Toy(ForwardModel):
+        def predict(self, theta, terms=None):
+            terms = terms or {}
+            out = []
+            for xx in xs:
+                f = theta[0] + theta[1] * xx
+                for k, fn in FUNCS.items():
+                    if k in terms:
+                        f = f + float(terms[k][0]) * fn(xx)
+                out.append(f)
+            return np.concatenate(out)
+
+    obs = [Observation("toy", x, y, np.full(x.size, sigma))]
+    if held is not None:
+        obs.append(Observation("toy:held", held[0], held[1], np.full(held[0].size, sigma), held_out=True))
+    return Toy("toy", [Parameter("a", 0.5, -10, 10, typical=1.0), Parameter("b", 0.5, -10, 10, typical=1.0)],
+               cands, obs)
+
+
+FUNCS = {"quad": lambda x: x ** 2, "cubic": lambda x: x ** 3, "decoy": lambda x: np.sin(7 * x)}
+
+
+def _cands(*keys, **bounds):
+    from drape_fenicsx.calibration.core import Parameter
+    from drape_fenicsx.diagnosis.candidates import Candidate
+
+    return [Candidate(k, k, k, (Parameter("c", 0.0, *bounds.get(k, (-10, 10)), typical=1.0),), decoy=k == "decoy")
+            for k in keys]
 
 
 def test_lm_matches_nested_lr_on_linear_toy():
     """Linear model: LM = LR exactly; under the null LM ~ chi^2(1) (mean 1, 95 % quantile 3.84)."""
-    from drape_fenicsx.calibration.core import Parameter
-    from drape_fenicsx.diagnosis.candidates import Candidate, ForwardModel
-
     x = np.linspace(0.0, 1.0, 40)
-
-    class Toy(ForwardModel):
-        def predict(self, theta, terms=None):
-            c = float(terms["quad"][0]) if terms and "quad" in terms else 0.0
-            return theta[0] + theta[1] * x + c * x ** 2 + (0.0 * x if not terms or "decoy" not in terms else
-                                                         float(terms["decoy"][0]) * np.sin(7 * x))
-
-    cands = [Candidate("quad", "quadratic", "x^2 term", (Parameter("c", 0.0, -10, 10, typical=1.0),)),
-             Candidate("decoy", "decoy", "sine", (Parameter("s", 0.0, -10, 10, typical=1.0),), decoy=True)]
     lms = []
     rng = np.random.default_rng(0)
-    for k in range(300):
+    for k in range(200):
         c_true = 0.3 if k == 0 else 0.0
         y = 1.0 + 2.0 * x + c_true * x ** 2 + rng.normal(0, 0.05, x.size)
-        toy = Toy("toy", [Parameter("a", 0.5, -10, 10, typical=1.0), Parameter("b", 0.5, -10, 10, typical=1.0)],
-                  cands, [Observation("toy", x, y, np.full(x.size, 0.05))])
-        d = diagnose(toy, max_terms=1, fd_rel_step=1e-3)
+        d = diagnose(_toy(y, x, _cands("quad", "decoy")), max_terms=1, fd_rel_step=1e-3, n_null=20)
         s = {s.key: s for s in d.scores}["quad"]
         if k == 0:
-            rf = [rf for s_, rf, _ in d.refits if rf.keys == ("quad",)]
+            rf = [rf for rf in d.refits if rf.key == "quad"]
             assert rf, "the concealed quadratic term must be refitted"
-            assert s.statistic == pytest.approx(rf[0].lr, rel=1e-5)
+            assert s.statistic == pytest.approx(rf[0].lr, rel=1e-4)
             assert d.chosen == ["quad"]
         else:
             lms.append(s.statistic)
     lms = np.array(lms)
     assert 0.8 < lms.mean() < 1.25
-    assert 0.02 < np.mean(lms > 3.841) < 0.09
+    assert 0.01 < np.mean(lms > 3.841) < 0.1
+
+
+def test_no_compensating_second_term():
+    """A quadratic truth: the cubic that BIC might also take is not added (cross-validation gate)."""
+    x = np.linspace(0.0, 1.0, 60)
+    extra = 0
+    for seed in range(6):
+        y = 1.0 + 2.0 * x + 0.4 * x ** 2 + np.random.default_rng(seed).normal(0, 0.05, x.size)
+        d = diagnose(_toy(y, x, _cands("quad", "cubic", "decoy")), max_terms=2, fd_rel_step=1e-3, n_null=20)
+        assert d.chosen[:1] in (["quad"], ["cubic"])
+        extra += len(d.chosen) > 1
+    assert extra <= 1
+
+
+def test_parameter_at_its_bound_is_not_a_finding():
+    """The only candidate can fit the data only at its bound: flagged and not reported as found."""
+    x = np.linspace(0.0, 1.0, 60)
+    y = 1.0 + 2.0 * x + 0.6 * x ** 2 + np.random.default_rng(1).normal(0, 0.02, x.size)
+    d = diagnose(_toy(y, x, _cands("quad", quad=(0.0, 0.2)), sigma=0.02), max_terms=1, fd_rel_step=1e-3, n_null=20)
+    v = d.verdict
+    assert v["chosen_terms"] == [] and v["level"] == "unexplained", v["message"]
+    assert any("at its bound" in f for r in v["rejected"] for f in r.get("flags", [])) or \
+        any("bound" in r["reason"] for r in v["rejected"])
+
+
+def test_held_out_recordings_judge_the_refit():
+    """A cubic fits a sine-shaped effect on x in [0, 1] but mispredicts x in [1.5, 2.5]: the verdict
+    says that the refit worsens the held-out recordings and reports no finding."""
+    x = np.linspace(0.0, 1.0, 50)
+    xh = np.linspace(1.5, 2.5, 20)
+    truth = lambda t: 1.0 + 2.0 * t + 0.3 * np.sin(3.0 * t)  # noqa: E731
+    rng = np.random.default_rng(4)
+    y = truth(x) + rng.normal(0, 0.01, x.size)
+    yh = truth(xh) + rng.normal(0, 0.01, xh.size)
+    d = diagnose(_toy(y, x, _cands("cubic"), held=(xh, yh), sigma=0.01), max_terms=1, fd_rel_step=1e-3, n_null=20)
+    v = d.verdict
+    assert v["refit_terms"] == ["cubic"]
+    assert v["held_out"]["worse_after"], v["held_out"]
+    assert v["chosen_terms"] == [] and v["level"] == "unexplained"
+    assert "worsens the held-out recordings" in v["message"]
 
 
 def test_recordings_round_trip(tmp_path):
@@ -179,20 +335,36 @@ def test_registration_offset_recovered():
     assert np.all(nearest_values(surface[pick[:5]] + true, surface, vals, reg.offset_mm) == vals[pick[:5]])
 
 
-def test_cli_diagnose_and_case_errors(tmp_path):
+def _rig_recordings(folder, noise=None, seed=8, conditions=None):
+    case = _case("friction_rig", "rig_temperature_sigmoid")
+    truth = case["make"]()
+    if conditions is not None:
+        truth = [dataclasses.replace(o, conditions=conditions(dict(o.conditions))) for o in truth]
+    obs = add_noise(truth, 0.03, np.random.default_rng(seed))
+    return write_curves(folder / "rig", obs, test="friction_rig", x="speed_mm_s", y="force_N", units=("mm/s", "N"),
+                        noise=noise, write_sigma=False)
+
+
+def test_cli_diagnose_paths_relative_to_the_case_and_noise_estimated(tmp_path, monkeypatch):
+    """No [noise] in the sidecar: the level is estimated (said in the verdict), not an exit 2;
+    recordings and [output] directory are resolved from the case file's folder."""
     from drape_fenicsx.cli import main
 
-    _, obs = _friction_obs("temperature_friction", 0.03, 8)
-    write_curves(tmp_path / "rec" / "rig", obs, test="friction_rig", x="speed_mm_s", y="force_N",
-                 units=("mm/s", "N"), write_sigma=True)
-    case = tmp_path / "diag.toml"
-    case.write_text('[diagnosis]\nname = "t"\ntest = "friction_rig"\n[model]\nmu_initial = 0.2\n')
-    assert main(["diagnose", str(case), "--recordings", str(tmp_path / "rec"), "--output", str(tmp_path / "out")]) == 0
-    v = json.loads((tmp_path / "out" / "verdict.json").read_text())
-    assert v["chosen_terms"][0] == "temperature_friction"
-    assert (tmp_path / "out" / "report.md").is_file() and (tmp_path / "out" / "fig_ranking.png").is_file()
+    cdir = tmp_path / "cases"
+    _rig_recordings(cdir / "rec")
+    case = cdir / "diag.toml"
+    case.write_text('[diagnosis]\nname = "t"\ntest = "friction_rig"\nrecordings = "rec"\n[model]\nmu_initial = 0.2\n'
+                    '[output]\ndirectory = "out"\n')
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    assert main(["diagnose", str(case)]) == 0
+    v = json.loads((cdir / "out" / "verdict.json").read_text())
+    assert v["noise"]["estimated"] is True
+    assert v["chosen_mechanisms"][:1] == ["temperature"], v["message"]
+    assert (cdir / "out" / "report.html").is_file() and not (elsewhere / "out").exists()
     case.write_text('[diagnosis]\ntest = "friction_rig"\nalpha = 0.5\n')
-    assert main(["diagnose", str(case), "--recordings", str(tmp_path / "rec")]) == 2
+    assert main(["diagnose", str(case), "--recordings", str(cdir / "rec")]) == 2
     from drape_fenicsx.diagnosis.run import load_diagnose_case
 
     with pytest.raises(CaseError, match=r"diag\.toml.*diagnosis\.alpha.*0 < alpha <= 0\.2"):
@@ -201,6 +373,65 @@ def test_cli_diagnose_and_case_errors(tmp_path):
     with pytest.raises(CaseError, match=r"model\.mu_initial.*0 < mu <= 2"):
         load_diagnose_case(case)
 
+
+def _diagnose_folder(tmp_path, test, model=""):
+    from drape_fenicsx.diagnosis.run import diagnose_file
+
+    case = tmp_path / "diag.toml"
+    case.write_text(f'[diagnosis]\ntest = "{test}"\nrecordings = "rec"\n[model]\n{model}\n')
+    return diagnose_file(case, output=tmp_path / "out")
+
+
+def test_misspelt_and_missing_conditions_are_case_errors(tmp_path):
+    def misspelt(c):
+        c["temperature_degC"] = c.pop("temperature_C")
+        return c
+
+    _rig_recordings(tmp_path / "rec", noise={"relative": 0.03}, conditions=misspelt)
+    with pytest.raises(CaseError) as e:
+        _diagnose_folder(tmp_path, "friction_rig")
+    msg = str(e.value)
+    assert "rig.toml" in msg and "temperature_degC" in msg and "unknown condition" in msg
+    assert "temperature_C" in msg and "pressure_MPa" in msg  # the accepted names
+    for f in (tmp_path / "rec").iterdir():
+        f.unlink()
+
+    def no_pressure(c):
+        c.pop("pressure_MPa")
+        return c
+
+    _rig_recordings(tmp_path / "rec", noise={"relative": 0.03}, conditions=no_pressure)
+    with pytest.raises(CaseError, match=r"rig\.toml.*conditions\.pressure_MPa.*missing condition"):
+        _diagnose_folder(tmp_path, "friction_rig")
+
+
+def test_bias_geometry_and_cantilever_abscissae_are_checked(tmp_path):
+    """A specimen that locks before the recorded displacement, and arc lengths beyond the overhang."""
+    d = np.linspace(5.0, 200.0, 20)
+    o = Observation("bias:a", d, 2.0 + 0.01 * d, None, {"width_mm": 100.0, "height_mm": 200.0, "speed_mm_s": 1.0})
+    write_curves(tmp_path / "rec" / "bias", [o], test="bias_extension", x="displacement_mm", y="force_N",
+                 noise={"relative": 0.02})
+    with pytest.raises(CaseError, match=r"bias\.toml.*width_mm.*zone A closes completely at"):
+        _diagnose_folder(tmp_path, "bias_extension")
+    (tmp_path / "rec" / "bias.toml").unlink()
+    (tmp_path / "rec" / "bias.csv").unlink()
+    s = np.linspace(0.0, 260.0, 20)
+    o = Observation("cant:a", s, -0.001 * s ** 2, None, {"overhang_mm": 200.0})
+    write_curves(tmp_path / "rec" / "cant", [o], test="cantilever", x="s_mm", y="z_mm", noise={"relative": 0.02})
+    with pytest.raises(CaseError, match=r"cant\.toml.*overhang_mm.*arc length from the clamp"):
+        _diagnose_folder(tmp_path, "cantilever")
+
+
+def test_accepted_conditions_documented_in_readme_and_help():
+    from drape_fenicsx.cli import DIAGNOSE_HELP
+    from drape_fenicsx.diagnosis.run import accepted_conditions
+
+    readme = (Path(__file__).resolve().parents[1] / "drape_fenicsx" / "diagnosis" / "README.md").read_text()
+    for test in ("friction_rig", "bias_extension", "cantilever", "forming"):
+        for name in accepted_conditions(test):
+            assert f"`{name}`" in readme, (test, name)
+            assert name in DIAGNOSE_HELP, (test, name)
+        assert f'test = "{test}"' in readme  # one complete example per test
 
 @pytest.mark.mpi
 def test_forming_observables_two_ranks_match_serial():

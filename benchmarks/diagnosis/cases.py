@@ -164,9 +164,9 @@ CANTILEVER = [
     dict(id="cant_overhangs_softening", category="shape", truth={"bending_curvature"}, design="overhangs 100-300 mm",
          make=cant(_soft_tanh, design=CANT_OVERHANGS)),
     dict(id="cant_natural_curl", category="outside", make=cant(_lin(50.0), curl_per_mm=-4e-4)),
-    dict(id="cant_clamp_rotation_not_declared", category="outside", make=cant(_lin(50.0), clamp_rad_per_Nmm=0.03)),
+    dict(id="cant_clamp_rotation_not_declared", category="outside", make=cant(_lin(50.0), clamp_rad_per_Nmm=0.3)),
     dict(id="cant_clamp_rotation_consented", category="artefact", truth={"clamp"}, consent=("clamp_rotation",),
-         make=cant(_lin(50.0), clamp_rad_per_Nmm=0.03)),
+         make=cant(_lin(50.0), clamp_rad_per_Nmm=0.3)),
     dict(id="cant_forgotten_weight", category="aliased", input="areal_weight_scale",
          make=cant(_lin(50.0), areal_weight_g_m2=900.0, stated_weight=743.0)),
 ]

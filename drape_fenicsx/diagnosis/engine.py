@@ -236,6 +236,7 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
     scores_first = None
     consent = set(getattr(forward, "consent", ()) or ())
     remaining = [c for c in forward.candidates if not c.consent or c.consent in consent]
+    withheld = [c for c in forward.candidates if c.consent and c.consent not in consent]
     for rnd in range(1, max_terms + 1):
         r, Jth = current.weighted_residuals, current.jacobian
         f0 = cur_spec.predict(current.values)[fit]
@@ -308,6 +309,9 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
             rejected.append({"mechanism": wm["mechanism"], "reason": law["reason"]})
             rd["stop"] = f"{wm['mechanism']}: {law['reason']}"
             break
+        if (~fit).any() and law["term"] is not None and not forward.candidate(law["term"]).flexible \
+                and law.get("flexible") is not None:
+            _held_out_law_check(law, wm, forward, obs, fit, y_all, s_all)
         term_rep = law["refit"]
         kind = MECHANISMS[wm["mechanism"]].kind if wm["mechanism"] in MECHANISMS else "physics"
         if kind == "physics" and forward.candidate(law["term"]).decoy:
@@ -348,12 +352,16 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
     except Exception as err:  # a model that cannot be rebuilt with other inputs: say so, do not fail
         stated = [{"input": "-", "sentence": f"identifiability of the stated inputs not evaluated ({err})"}]
     verdict = _verdict(forward, findings, rejected, adq0, adq, held, worse_held_out, chosen)
+    if withheld and verdict["level"] in ("unexplained", "partly"):
+        verdict["message"] += "; not tried, as they contradict a declared test condition: " + ", ".join(
+            f"{c.title} (allow it with [diagnosis] consent = [\"{c.consent}\"])" for c in withheld)
     verdict.update({
         "forward_model": forward.name,
         "chosen_terms": [] if worse_held_out else chosen,
         "refit_terms": chosen,
         "chosen_mechanisms": [] if worse_held_out else chosen_mechs,
         "findings": findings, "rejected": rejected, "sets": sets,
+        "withheld_without_consent": [{"term": c.key, "title": c.title, "consent": c.consent} for c in withheld],
         "confounded": [{"winner": s["winner"], "confounded_with": s["members"]} for s in sets],
         "alpha": alpha,
         "decision_rule": "mechanisms: score tests (smallest p of a mechanism's terms x their number), Bonferroni over "
@@ -506,6 +514,24 @@ def _choose_law(m, rep, forward, alpha):
     out.update(term=None, refit=None, library_form_adequate=False,
                reason="the only laws of this mechanism have parameters at a bound or uncertain: not reported as found")
     return out
+
+
+def _held_out_law_check(law, m, forward, obs, fit, y_all, s_all):
+    """The held-out recordings choose between the library law and the flexible term: a law that
+    predicts them worse than the flexible term is not kept (the flexible term is)."""
+    flex = next(rf for rf in m["refits"] if rf.key == law["flexible"]["term"])
+    out = ~fit
+
+    def chi2(rf):
+        r = (rf.spec.predict(rf.result.values)[out] - y_all[out]) / s_all[out]
+        return _held_out_chi2(r, _heldout_jacobian(rf.spec, rf.result, fit, s_all), rf.result.covariance)
+
+    c_law, c_flex = chi2(law["refit"]), chi2(flex)
+    law["held_out_check"] = {"law": law["term"], "chi2_law": c_law, "flexible": flex.key, "chi2_flexible": c_flex}
+    if c_law > 1.05 * c_flex + 1.0:
+        law.update(term=flex.key, refit=flex, library_form_adequate=False, equally_compatible_laws=[],
+                   reason=f"the library law {law['term']} predicts the held-out recordings worse than the "
+                          f"shape-flexible term (chi2 {c_law:.1f} vs {c_flex:.1f})")
 
 
 def _held_out_chi2(r, G, C):
