@@ -191,7 +191,7 @@ def adequacy(observations, r, J, *, alpha: float, window: int, n_null: int = 200
     return out
 
 
-def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int = 4, window: int = 6,
+def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int = 6, window: int = 6,
              fd_rel_step: float = 1e-2, set_cos: float = 0.9, cv_margin: float = 2.0, max_nfev: int = 200,
              n_null: int = 200, verbose: bool = False) -> Diagnosis:
     from drape_fenicsx.diagnosis import design as _design
@@ -524,7 +524,7 @@ def _held_out_law_check(law, m, forward, obs, fit, y_all, s_all):
 
     def chi2(rf):
         r = (rf.spec.predict(rf.result.values)[out] - y_all[out]) / s_all[out]
-        return _held_out_chi2(r, _heldout_jacobian(rf.spec, rf.result, fit, s_all), rf.result.covariance)
+        return float(r @ r)
 
     c_law, c_flex = chi2(law["refit"]), chi2(flex)
     law["held_out_check"] = {"law": law["term"], "chi2_law": c_law, "flexible": flex.key, "chi2_flexible": c_flex}
@@ -558,13 +558,17 @@ def _held_out(obs, fit, y, s, f0, f1, alpha, jac0=None, jac1=None, cov0=None, co
     r1 = (f1[out] - y[out]) / s[out]
     c0 = _held_out_chi2(r0, jac0, cov0)
     c1 = _held_out_chi2(r1, jac1, cov1)
+    e0, e1 = float(r0 @ r0), float(r1 @ r1)
     m = int(out.sum())
     names = [o.name for o in obs if o.held_out]
     return {"recordings": names, "points": m, "chi2_before": c0, "chi2_after": c1,
+            "error_chi2_before": e0, "error_chi2_after": e1,
             "p_before": float(stats.chi2.sf(c0, m)), "p_after": float(stats.chi2.sf(c1, m)),
             "rms_before": _improve.rms(f0[out] - y[out]), "rms_after": _improve.rms(f1[out] - y[out]),
-            "test": "r^T (I + G C G^T)^-1 r against chi2(points): noise and parameter uncertainty",
-            "worse_after": bool(c1 > 1.05 * c0 + 1.0), "misfit_after": bool(stats.chi2.sf(c1, m) < alpha)}
+            "test": "misfit: r^T (I + G C G^T)^-1 r against chi2(points) (noise and parameter uncertainty); "
+                    "worse: the prediction error sum r^T r grows by more than 5 % + 1",
+            "worse_after": bool(e1 > 1.05 * e0 + 1.0 or c1 > 1.05 * c0 + 1.0),
+            "misfit_after": bool(stats.chi2.sf(c1, m) < alpha)}
 
 
 def _heldout_jacobian(spec, result, fit, s_all, fd_rel_step=1e-4):
@@ -615,8 +619,9 @@ def _verdict(forward, findings, rejected, adq0, adq, held, worse_held_out, chose
 
     held_note = ""
     if held and worse_held_out:
-        held_note = (f"; the refit worsens the held-out recordings (chi2 {held['chi2_before']:.1f} -> "
-                     f"{held['chi2_after']:.1f} on {held['points']} points): not an improvement")
+        held_note = (f"; the refit worsens the held-out recordings (prediction error chi2 {held['error_chi2_before']:.1f}"
+                     f" -> {held['error_chi2_after']:.1f} on {held['points']} points, RMS {held['rms_before']:.3g} -> "
+                     f"{held['rms_after']:.3g}): not an improvement")
     elif held and held["misfit_after"]:
         held_note = (f"; the held-out recordings are still mispredicted (chi2 {held['chi2_after']:.1f} on "
                      f"{held['points']} points)")
