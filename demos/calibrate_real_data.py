@@ -30,7 +30,7 @@ The three steps:
 2. Nonlinear bending law from the moment-curvature curve (the law itself is the model; the
    curve is already material-level), then a cantilever under its own weight with the fitted
    law, checked against the heavy elastica of the same law and evaluated like an image
-   (seed 000 section 3.3).
+   (the fibre-placement paper, section 3.3).
 3. The central-zone shear angle of the bias-extension simulation against the ideal pin-joint
    kinematics (Cao et al.: the kinematic angle agrees with optical measurements within 5 deg
    up to about 30 deg).

@@ -80,7 +80,8 @@ sidecars (format drape-recording v1). Without a [noise] table the noise level is
 Conditions each test accepts in a curve's conditions table (any other name is an input error):
   friction_rig    pressure_MPa (required), temperature_C, relative_angle_deg; x = speed_mm_s
   bias_extension  width_mm, height_mm, speed_mm_s, temperature_C; x = crosshead displacement (mm)
-  cantilever      overhang_mm, temperature_C, areal_weight_g_m2; x = arc length s from the clamp (mm)
+  cantilever      overhang_mm, temperature_C, areal_weight_g_m2; x = arc length s from the clamp (mm),
+                  y = downward deflection (mm)
   forming         punch_speed_mm_s (required), T_centre_C, T_edge_C
 Complete examples per test: drape_fenicsx/diagnosis/README.md.
 

@@ -8,7 +8,7 @@ the law the forming run sees.
 * ``bias_extension``: +-45 deg specimen, clamped ends; force, zone shear angles, ideal kinematics.
 * ``picture_frame``: rigid pin-jointed frame kinematics imposed on the boundary; force.
 * ``cantilever``: strip under its own weight, large deflection; deflected midline, Peirce /
-  ASTM D1388 bending length, image-based stiffness (seed 000 section 3.3), heavy elastica.
+  ASTM D1388 bending length, image-based stiffness (the fibre-placement paper, section 3.3), heavy elastica.
 """
 
 from drape_fenicsx.characterisation.bias_extension import (BiasExtensionResult, BiasExtensionTest,  # noqa: F401

@@ -14,7 +14,7 @@ Outputs and evaluations:
 * Peirce's cantilever evaluation (ASTM D1388 option A): bending length
   c = l (cos(theta/2) / (8 tan theta))^(1/3) and flexural rigidity G = w c^3 (N mm per unit
   width); ASTM adjusts the overhang until theta = 41.5 deg, where c = l/2,
-* the image-based evaluation of seed 000 section 3.3: from the deflected midline alone (what
+* the image-based evaluation of the fibre-placement paper (section 3.3): from the deflected midline alone (what
   a camera sees), the bending moment of the overhang M(s) = w int_s^L (x(s') - x(s)) ds' and
   the curvature kappa(s) = dtheta/ds give M/kappa along the strip, averaged over an interval,
   or the whole moment-curvature curve of a nonlinear material,
@@ -105,7 +105,7 @@ def heavy_elastica(length_mm: float, w: float, moment_law, n_nodes: int = 201, r
 
 
 def moment_curvature_from_midline(x, z, w: float, smoothing: float = 0.0, n_eval: int = 200) -> dict:
-    """Image-based evaluation (seed 000 section 3.3): moment and curvature along a deflected midline.
+    """Image-based evaluation (the fibre-placement paper, section 3.3): moment and curvature along a deflected midline.
 
     x, z: midline points from the clamp (x[0], z[0]) to the free tip, in mm (z downwards
     negative), as an image gives them. The midline is parametrised by its arc length s;
@@ -138,7 +138,7 @@ def moment_curvature_from_midline(x, z, w: float, smoothing: float = 0.0, n_eval
 def image_based_stiffness(x, z, w: float, interval=(0.1, 0.6), smoothing: float = 0.0) -> float:
     """Mean M/kappa (N mm) over a fraction ``interval`` of the arc length (clamp = 0, tip = 1).
 
-    Seed 000 computes the bending stiffness "at a defined interval according to the
+    The fibre-placement paper computes the bending stiffness "at a defined interval according to the
     Euler-Bernoulli beam theory and averaged"; near the tip kappa -> 0 and the ratio is
     ill-conditioned, near the clamp the image resolution limits it, hence the interval.
     """

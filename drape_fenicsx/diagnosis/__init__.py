@@ -1,4 +1,4 @@
-"""Model-discrepancy diagnosis (issue 7): locate the mismatch, name the missing physics, model it.
+"""Model-discrepancy diagnosis: locate the mismatch, name the missing physics, model it.
 
 Modules (one concept each):
 

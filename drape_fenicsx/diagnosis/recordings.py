@@ -23,7 +23,7 @@ three pressures, one CSV with a curve-id column::
     [[curves]]
     id = "p0.10"
     held_out = false                      # true: not fitted, used to test the prediction
-    conditions = { pressure_MPa = 0.10, temperature_C = 20.0, speed_mm_s = 5.0 }
+    conditions = { pressure_MPa = 0.10, temperature_C = 20.0 }   # names: diagnosis/README.md
 
 Fields (``kind = "field"``): points on the formed part, one quantity per file::
 
@@ -38,8 +38,8 @@ Fields (``kind = "field"``): points on the formed part, one quantity per file::
     conditions = { punch_speed_mm_s = 10.0 }
     held_out = false
 
-A noise level is optional: without one the diagnosis estimates it from the baseline fit and says
-so (significance statements are then only approximate). Every malformed sidecar raises one
+A noise level is optional: without one the diagnosis estimates it without a model (differences of
+each point to the line through its neighbours, ``noise.estimate``) and says so (significance statements are then only approximate). Every malformed sidecar raises one
 ``CaseError`` naming the file, the key and the allowed values.
 
 Mapping onto the simulation (``register`` and ``nearest_values``): formed-frame points are
