@@ -285,7 +285,9 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
                           "cv": rf.cv, "LR": rf.lr, "LR_dof": rf.lr_dof, "LR_p": rf.lr_p, "flags": rf.flags,
                           "representative": rf is rep} for m, rep in reps for rf in m["refits"]]}
         rounds.append(rd)
-        good = [(m, rep) for m, rep in reps if rep.cv < cur_cv - cv_margin]
+        # the gate: the mechanism's best cross-validated error over its forms (a many-coefficient
+        # flexible term can predict an unseen recording worse than a law of the same mechanism)
+        good = [(m, rep) for m, rep in reps if _mechanism_cv(m) < cur_cv - cv_margin]
         if not good:
             if reps:
                 rd["stop"] = "no significant mechanism lowers the cross-validated prediction error by more than " \
@@ -319,7 +321,7 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
         finding = {"round": rnd, "mechanism": wm["mechanism"], "title": _mtitle(wm["mechanism"]), "kind": kind,
                    "term": law["term"], "term_title": forward.candidate(law["term"]).title,
                    "flexible": forward.candidate(law["term"]).flexible, "law": law, "set": members,
-                   "p_bonferroni": wm["p_adjusted"], "cv_before": cur_cv, "cv_after": term_rep.cv}
+                   "p_bonferroni": wm["p_adjusted"], "cv_before": cur_cv, "cv_after": min(term_rep.cv, _mechanism_cv(wm))}
         if members:
             finding["separating_experiment"] = _design.separating_experiment(
                 forward, cur_spec, current, wrep, [rep for m, rep in reps if m["mechanism"] in
@@ -330,7 +332,8 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
         chosen.append(law["term"])
         chosen_mechs.append(wm["mechanism"])
         remaining = [c for c in remaining if (c.mechanism or c.key) != wm["mechanism"]]
-        current, cur_spec, cur_cv = term_rep.result, term_rep.spec, term_rep.cv
+        current, cur_spec = term_rep.result, term_rep.spec
+        cur_cv = min(term_rep.cv, _mechanism_cv(wm))
         say(f"round {rnd}: chose {wm['mechanism']} as {law['term']} (CV {finding['cv_before']:.1f} -> {cur_cv:.1f})")
 
     # 6. adequacy of the final model
@@ -446,6 +449,19 @@ def _refit_term(key, score, cur_spec, current, chosen, obs_fit, fit, s_fit, max_
     try:
         res = _fit(spec, obs_fit, fit, s_fit, x0, max_nfev)
     except Exception:  # a refit that fails is reported by its absence, not fatal
+        res = None
+    # the current model is the term at its null value: a refit worse than it is an optimiser
+    # failure (e.g. a score-test step along a direction collinear with the baseline), so it is
+    # restarted from the null value and the better of the two kept
+    if res is None or not np.isfinite(res.chi2) or res.chi2 > current.chi2 + 1e-6 * max(current.chi2, 1.0):
+        x_null = np.concatenate([current.values, c.null, nz])
+        try:
+            res2 = _fit(spec, obs_fit, fit, s_fit, x_null, max_nfev)
+        except Exception:
+            res2 = None
+        if res2 is not None and (res is None or not np.isfinite(res.chi2) or res2.chi2 < res.chi2):
+            res = res2
+    if res is None:
         return None
     dof = c.q + len(c.nuisance)
     lr, p_lr = _rank.likelihood_ratio(current.chi2, res.chi2, dof, boundary=c.q == 1 and not c.nuisance and
@@ -473,6 +489,12 @@ def _represent(m, cur_spec, current, chosen, obs_fit, fit, s_fit, max_nfev, cv_b
         return min(flex, key=lambda rf: rf.bic)
     ok = [rf for rf in refits if not rf.flags]
     return min(ok, key=lambda rf: rf.bic) if ok else None
+
+
+def _mechanism_cv(m) -> float:
+    """The lowest cross-validated error of a mechanism's refits without flagged parameters."""
+    cvs = [rf.cv for rf in m["refits"] if not rf.flags and np.isfinite(rf.cv)]
+    return min(cvs) if cvs else math.inf
 
 
 def _choose_law(m, rep, forward, alpha):
