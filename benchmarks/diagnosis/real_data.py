@@ -25,7 +25,6 @@ What is measured (every number printed and returned):
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np

@@ -218,7 +218,6 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
     y_all = np.concatenate([o.y for o in obs])
     s_all = np.concatenate([o.sigma for o in obs])
     y_fit, s_fit = y_all[fit], s_all[fit]
-    n = int(fit.sum())
     a_terms, a_adeq = 0.5 * alpha, 0.5 * alpha
     cv_blocks = _cv.blocks(obs_fit, window)
 
