@@ -30,7 +30,7 @@ The three steps:
 2. Nonlinear bending law from the moment-curvature curve (the law itself is the model; the
    curve is already material-level), then a cantilever under its own weight with the fitted
    law, checked against the heavy elastica of the same law and evaluated like an image
-   (seed 000 section 3.3).
+   (the fibre-placement paper, section 3.3).
 3. The central-zone shear angle of the bias-extension simulation against the ideal pin-joint
    kinematics (Cao et al.: the kinematic angle agrees with optical measurements within 5 deg
    up to about 30 deg).
@@ -51,8 +51,8 @@ from drape_fenicsx.bending_laws import LinearMoment, NonlinearBending, Tabulated
 from drape_fenicsx.calibration.core import CalibrationProblem, Dataset, calibrate, relative_noise
 from drape_fenicsx.calibration.laws import ShearTable, SofteningBendingLaw
 from drape_fenicsx.calibration.models import BiasExtensionModel, IdealBiasExtensionModel, MomentCurvatureModel
-from drape_fenicsx.calibration.report import (card_from_woven, card_text, plot_correlation, plot_fit,
-                                              plot_shear_law, validate_card, write_json)
+from drape_fenicsx.calibration.card import card_from_woven, card_text, validate_card
+from drape_fenicsx.calibration.report import plot_correlation, plot_fit, plot_shear_law, write_json
 from drape_fenicsx.characterisation import bias_extension as be
 from drape_fenicsx.characterisation import cantilever as cl
 from drape_fenicsx.materials import FibreTension, ShearLaw, WovenFabric

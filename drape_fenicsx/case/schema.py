@@ -231,6 +231,10 @@ class Case(Strict):
     solver: SolverSpec = SolverSpec()
     output: OutputSpec = OutputSpec()
     temperature: TemperatureSpec | None = Field(None, **allowed("kind = uniform | centre_to_edge | csv | preheat"))
+    # what a calibration found about its test ([characterisation.<name>] of a pasted material card,
+    # drape_fenicsx.calibration.card): carried along, not used by a forming run
+    characterisation: dict[str, dict] | None = Field(None, **allowed("[characterisation.<material>] tables of a "
+                                                                     "material card (drape calibrate)"))
 
     # the file the case was read from (relative paths of the case resolve against it)
     _file: str | None = PrivateAttr(None)
