@@ -162,7 +162,7 @@ Conditions each test accepts in a curve's conditions table (any other name is an
   cantilever      overhang_mm, temperature_C, areal_weight_g_m2; x = arc length s from the clamp (mm),
                   y = downward deflection (mm)
   forming         punch_speed_mm_s (required), T_centre_C, T_edge_C
-Complete examples per test: drape_fenicsx/diagnosis/README.md.
+Complete examples per test: README.md, section "Calibration and diagnosis" (the diagnosis guide).
 
 Writes verdict.json, report.md, report.html and figures. Example:
   drape diagnose demos/diagnose_friction.toml --recordings demos/recordings_friction

@@ -28,7 +28,7 @@ def small_case(**output):
     return data
 
 
-@pytest.mark.parametrize("command", [[], ["run"], ["check"], ["calibrate"], ["diagnose"], ["compare"]])
+@pytest.mark.parametrize("command", [[], ["run"], ["check"], ["calibrate"], ["diagnose"], ["virtual-test"], ["compare"]])
 def test_help_explains_the_options_without_pointing_to_source_files(command, capsys):
     with pytest.raises(SystemExit) as info:
         cli.main(command + ["--help"])

@@ -145,7 +145,7 @@ def test_a_recording_with_a_missing_condition(tmp_path):
     with pytest.raises(CaseError) as info:
         load_recordings(tmp_path / "rec")
     e = info.value
-    assert e.file == str(side) and e.key == "curves[0].conditions" and "pressure_MPa" in str(e), e
+    assert e.file == str(side) and e.key == "curves[0].conditions.pressure_MPa" and "pressure_MPa" in str(e), e
 
 
 @pytest.mark.parametrize("kind", ["latin1", "bom", "short_row", "not_numeric", "sidecar_latin1"])

@@ -42,8 +42,8 @@ def column(path, header, rows, name, key, numeric=True):
     j = header.index(name)
     short = [i for i, r in enumerate(rows) if len(r) <= j]
     if short:
-        raise CaseError(str(path), key, f"row {short[0] + 2} has no value in column {name!r}",
-                        f"{len(header)} values per row")
+        raise CaseError(str(path), key, f"data line {short[0] + 2} has {len(rows[short[0]])} values, the header "
+                        f"{len(header)}: no value in column {name!r}", "one value per header column on every line")
     vals = [r[j].strip() for r in rows]
     if not numeric:
         return np.array(vals, dtype=object)

@@ -73,8 +73,8 @@ REQUIRED_CONDITIONS = {"friction_rig": ("pressure_MPa",)}
 def _check_conditions(file, test, key, conditions):
     missing = [c for c in REQUIRED_CONDITIONS.get(test, ()) if c not in conditions]
     if missing:
-        raise CaseError(file, f"{key}.conditions", f"missing condition {missing[0]!r} (a {test} recording needs it)",
-                        ", ".join(REQUIRED_CONDITIONS[test]) + " (number, in the unit of its name)")
+        raise CaseError(file, f"{key}.conditions.{missing[0]}", f"missing condition {missing[0]!r} (a {test} "
+                        "recording needs it)", ", ".join(REQUIRED_CONDITIONS[test]) + " (number, in the unit of its name)")
 
 
 class NoiseSpec(Strict):
