@@ -105,6 +105,7 @@ class FormingModel:
                  predictor=True, ply_ply_law=None, ply_ply_friction=0.2, friction_model="regularised",
                  jit_options=None, extras=(), friction_regularisation_rate=None, mass_scaling=0.0):
         self.ply, self.tools = ply, list(tools)
+        self.clamp_tag = clamp_tag
         self.comm = ply.mesh.comm
         # generated kernels at -O3 for this CPU: membrane/contact Jacobians assemble ~1.5x faster
         self.jit_options = DEFAULT_JIT_OPTIONS if jit_options is None else jit_options
@@ -281,6 +282,8 @@ class FormingModel:
         tt = ToolTerms(tool=tool, s=s, s_prev=s_prev, k_n=k_n, pressure=p_compressive, gap_eff=gap_eff,
                        residual=residual)
         tt.law = law
+        tt.traction = traction
+        tt.normal = normal
         tt.slip_rate = slip_rate
         tt.friction_history = t_hist
         if t_hist is not None:
@@ -290,6 +293,7 @@ class FormingModel:
         tt.press_force_form = fem.form(ufl.dot(traction, m) * dxv, jit_options=jit)
         if tool.control == "force":
             G = p * ufl.dot(normal, m)
+            tt.G_expr, tt.dG_expr = G, ufl.diff(G, s_var)  # normal force density and its travel derivative
             tt.G_form = fem.form(G * dxv, jit_options=jit)
             tt.dG_form = fem.form(ufl.diff(G, s_var) * dxv, jit_options=jit)
             tt.c_form = fem.form(-ufl.inner(ufl.diff(traction, s_var), v) * dxv, jit_options=jit)

@@ -167,6 +167,7 @@ class PlyContact:
         else:
             t_f = contact.friction_traction(tau, slip, self.eps)
         f = self.active * (p * nm + t_f)
+        self.traction = f  # slave traction (UFL), also evaluated node by node by the explicit driver
         D = ufl.diff(f, uv)
         T3 = fem.functionspace(mesh, ("Lagrange", 1, (3, 3)))
         pts = V.element.interpolation_points
