@@ -76,8 +76,7 @@ class ExplicitDriver:
         mvec.scatter_reverse(la.InsertMode.add)
         mvec.scatter_forward()
         self.mass = mvec.array.copy()
-        self.forces = ExplicitForces(model, areal_density=None, contact_damping_ratio=0.0,
-                                     screening_margin_mm=s.screening_margin_mm,
+        self.forces = ExplicitForces(model, screening_margin_mm=s.screening_margin_mm,
                                      repair_fraction=s.ply_contact_repair_fraction)
         lay = self.layout = self.forces.layout
         rho_nodes = self.mass / lay.lumped_area
@@ -117,16 +116,11 @@ class ExplicitDriver:
         """(fibre directions per cell (nc, F, 2) or None, tension stiffness per cell (nc,))."""
         ply, lay = self.model.ply, self.layout
         nc = lay.n_cells_local
-        if hasattr(ply, "cell_layer"):
-            layers = ply.layers
-            stiff = np.array([l.material.max_membrane_stiffness() for l in layers])[ply.cell_layer[:nc]]
-            dirs = np.asarray(ply.fibre_dirs_layers)[ply.cell_layer[:nc]]
-            if not all(self._has_fibres(l.material) for l in layers):
-                dirs = None
-        else:
-            stiff = np.full(nc, ply.max_membrane_stiffness())
-            dirs = (np.broadcast_to(np.array(ply.fibre_dirs_np), (nc, len(ply.fibre_dirs_np), 2)).copy()
-                    if self._has_fibres(ply.material) else None)
+        layers = ply.layers
+        stiff = np.array([l.material.max_membrane_stiffness() for l in layers])[ply.cell_layer[:nc]]
+        dirs = np.asarray(ply.fibre_dirs_layers)[ply.cell_layer[:nc]]
+        if not all(self._has_fibres(l.material) for l in layers):
+            dirs = None
         return dirs, stiff
 
     def _nodal_omega2(self):
@@ -167,6 +161,7 @@ class ExplicitDriver:
             if tt.tool.control == "displacement":
                 tt.s.value = tt.tool.travel_at(t)
             tt.target_force = tt.tool.force_at(t)
+        self.forces.start_step(t, self.dt_prev or 0.0)
 
     def start(self):
         """Initial state: at rest, u_{-1} = u_0 (call once, before the first step)."""

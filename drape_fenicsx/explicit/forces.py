@@ -22,60 +22,53 @@ from __future__ import annotations
 
 import numpy as np
 import ufl
-from dolfinx import fem
+from dolfinx import fem, la
 
 from drape_fenicsx.explicit.assembled import AssembledTerm
 from drape_fenicsx.explicit.bending import NumpyBending
 from drape_fenicsx.explicit.layout import NodalLayout
 from drape_fenicsx.explicit.ply_contact import ExplicitPlyContact
 from drape_fenicsx.explicit.tool_contact import ExplicitToolContact
-from drape_fenicsx.forms import body
-from drape_fenicsx.forms.membrane import membrane_energy, viscous_rate_potential
-from drape_fenicsx.forms.quadrature import dx_linear, dx_vertex
+from drape_fenicsx.terms import DampingTerm, GravityTerm, InertiaTerm, StageHoldTerm
 
 
-def membrane_residuals(model):
-    """UFL residuals of the membrane of every section: (elastic energy, viscous and rate terms
-    or None); their sum is the membrane part of the implicit residual."""
-    ply, kin = model.ply, model.ply.kin
-    elastic = ufl.derivative(sum(membrane_energy(kin, mat) * dxs for mat, dxs in model.sections), ply.u, model.v)
+def membrane_residuals(membrane):
+    """UFL residuals of a ``MembraneTerm``: (elastic energy, viscous and rate terms or None);
+    their sum is the term's residual."""
+    u, v = membrane.u, membrane.v
+    elastic = ufl.derivative(membrane.energy, u, v)
     rate = None
-    for mat, dxs in model.sections:
-        if getattr(mat, "viscosity", 0.0) > 0:
-            term = ufl.derivative(viscous_rate_potential(kin, ply.kin_prev.E, mat.viscosity, model.dt) * dxs,
-                                  ply.u, model.v)
-            rate = term if rate is None else rate + term
-        rate_residual = getattr(mat, "rate_residual", None)
-        term = rate_residual(kin, ply.kin_prev, model.dt, model.v) if rate_residual is not None else None
-        if term is not None:
-            rate = term * dxs if rate is None else rate + term * dxs
+    if membrane.viscous_potential is not None:
+        rate = ufl.derivative(membrane.viscous_potential, u, v)
+    if membrane.rate_residual is not None:
+        rate = membrane.rate_residual if rate is None else rate + membrane.rate_residual
     return elastic, rate
 
 
 class ExplicitForces:
-    """R(u) of ``model`` as a nodal array (n_local, 3); see the module docstring.
+    """R(u) of ``model`` as a nodal array (n_owned, 3); see the module docstring.
 
     The state it reads is the model's: ``ply.u`` (u_n), ``ply.u_prev`` (u_{n-1}), ``model.dt``
-    (the last step, for slip rates and velocities), each tool's ``s`` / ``s_prev``.
+    (the last step, for slip rates and velocities), each tool's ``s`` / ``s_prev``. Terms
+    without a dedicated kernel (process add-ons, new terms) are assembled from their own UFL
+    residual, and their ``start_increment`` / ``update`` hooks are called every step.
     """
 
-    def __init__(self, model, areal_density, contact_damping_ratio=0.0, screening_margin_mm=0.25,
-                 repair_fraction=0.1):
+    def __init__(self, model, screening_margin_mm=0.25, repair_fraction=0.1):
         self.model = model
         ply = model.ply
-        if getattr(model, "extras", ()):
-            raise NotImplementedError("process add-ons (extras) are not yet supported by the explicit driver")
-        if getattr(model, "clamp_tag", None) is not None:
+        if model.bending is not None and model.bending.clamp_ds is not None:
             raise NotImplementedError("clamped edges (bending clamp) are not supported by the explicit driver")
         self.layout = lay = NodalLayout(ply.V, model.jit_options)
         self.X = ply.reference_points()
-        elastic, rate = membrane_residuals(model)
-        self.membrane = AssembledTerm("membrane", elastic, model.jit_options)
-        # terms that are assembled but do not store elastic energy: viscosity, rate terms, pressure
-        self.body_terms = [] if rate is None else [AssembledTerm("membrane_rate", rate, model.jit_options)]
+        jit = model.jit_options
+        elastic, rate = membrane_residuals(model.membrane)
+        self.membrane = AssembledTerm("membrane", elastic, jit)
+        # assembled terms that store no elastic energy: viscosity, rate terms, pressure, add-ons
+        self.body_terms = [] if rate is None else [AssembledTerm("membrane_rate", rate, jit)]
+        self.hooked = []  # terms whose hooks are called every step (loads that follow the time)
         thickness = ply.thickness.x.array if isinstance(ply.thickness, fem.Function) else ply.thickness
-        self.tools = [ExplicitToolContact(tt, lay, thickness, margin_mm=screening_margin_mm,
-                                          damping_ratio=contact_damping_ratio, areal_density=areal_density)
+        self.tools = [ExplicitToolContact(tt, lay, thickness, margin_mm=screening_margin_mm)
                       for tt in model.tool_terms]
         self.bending = None
         if model.bending is not None:
@@ -85,19 +78,33 @@ class ExplicitForces:
         if model.ply_contact is not None:
             self.ply_contact = ExplicitPlyContact(model.ply_contact, lay, repair_fraction=repair_fraction)
         self.gravity = None
-        if model.gravity is not None:
-            g = fem.assemble_vector(fem.form(ufl.derivative(
-                body.gravity_potential(ply.u, ply.areal_mass, model.gravity) * dx_linear(ply.mesh), ply.u, model.v),
-                jit_options=model.jit_options))
-            self.gravity = g.array.reshape(-1, 3).copy()  # ghost rows hold partial sums
-        if model.pressure is not None:
-            self.body_terms.append(AssembledTerm("pressure", body.follower_pressure_residual(
-                ply.kin, model.pressure, model.v) * dx_linear(ply.mesh), model.jit_options))
-        self.hold_stiffness = model.auto_penalty(1.0) if model.activity is not None else None
+        self.damping = None
+        self.hold = None
+        dedicated = {id(model.membrane), *(id(t) for t in model.tool_terms)}
+        for term in model.terms:
+            if id(term) in dedicated or term is model.bending or term is model.ply_contact:
+                continue
+            if isinstance(term, InertiaTerm):
+                continue  # the explicit driver integrates the mass itself
+            if isinstance(term, GravityTerm):  # constant in u: assembled once
+                g = fem.assemble_vector(fem.form(term.residual, jit_options=jit))
+                g.scatter_reverse(la.InsertMode.add)
+                self.gravity = g.array.reshape(-1, 3)[: lay.n_owned].copy()
+            elif isinstance(term, DampingTerm):
+                self.damping = term.coefficient
+            elif isinstance(term, StageHoldTerm):
+                self.hold = term
+            elif term.residual is not None:
+                self.body_terms.append(AssembledTerm(term.name, term.residual, jit))
+                self.hooked.append(term)
+            else:
+                raise NotImplementedError(f"the explicit driver cannot evaluate the term {term.name!r} "
+                                          "(no UFL residual and no explicit kernel)")
         self.R = np.zeros((lay.n_owned, 3))
         self._element = np.zeros((lay.n_local, 3))
         # residual of each group of terms at the last evaluation, owned rows
         self.parts = {g: np.zeros((lay.n_owned, 3)) for g in self.GROUPS}
+        self.damping_power = 0.0
 
     # ------------------------------------------------------------------ evaluation
     GROUPS = ("elastic", "body", "damping", "tools", "ply_contact")
@@ -128,6 +135,8 @@ class ExplicitForces:
             self.bending.add_force(E)
         lay.add_ghosts_to_owners(E)
         P["elastic"][:] = E[:n]
+        for term in self.hooked:
+            term.update()
         if self.body_terms:
             E[:] = 0.0
             for term in self.body_terms:
@@ -136,13 +145,13 @@ class ExplicitForces:
             P["body"][:] = E[:n]
         if self.gravity is not None:
             P["body"] += self.gravity[:n]
-        if self.hold_stiffness is not None:
-            a = m.activity.x.array[:n]
-            P["body"] += self.hold_stiffness * ((1.0 - a) * lay.lumped_area[:n])[:, None] * u[:n]
+        if self.hold is not None:
+            a = self.hold.activity.x.array[:n]
+            P["body"] += self.hold.stiffness * ((1.0 - a) * lay.lumped_area[:n])[:, None] * u[:n]
         dt = float(m.dt.value)
-        if m.damping > 0:
+        if self.damping is not None:
             up = m.ply.u_prev.x.array.reshape(-1, 3)
-            P["damping"][:] = (m.damping / dt) * lay.lumped_area[:n, None] * (u[:n] - up[:n])
+            P["damping"][:] = (self.damping / dt) * lay.lumped_area[:n, None] * (u[:n] - up[:n])
         self.damping_power = 0.0
         for tc in self.tools:
             v_tool = (float(tc.tt.s.value) - float(tc.tt.s_prev.value)) / dt
@@ -156,10 +165,15 @@ class ExplicitForces:
         return R
 
     # ------------------------------------------------------------------ energies
+    def start_step(self, t_new: float, dt: float):
+        """Loads of the terms assembled from UFL (pressures, add-ons) at the time t_new."""
+        for term in self.hooked:
+            term.start_increment(t_new, dt)
+
     def internal_energy(self) -> float:
         """Stored elastic energy of membrane and bending (N mm, global; collective)."""
         m = self.model
-        e = m.comm.allreduce(fem.assemble_scalar(m.membrane_energy_form))
+        e = m.comm.allreduce(fem.assemble_scalar(m.membrane.energy_form))
         if self.bending is not None:
             e += self.bending.energy()
         return e

@@ -35,7 +35,7 @@ class ExplicitToolContact:
 
     Args:
         tt: the tool's contact term of the model (``tool``, ``s``, ``s_prev``, ``traction``,
-            ``pressure``, ``normal``, ``k_n``, ``law``; force control: ``G_expr``, ``dG_expr``).
+            ``pressure``, ``normal``, ``k_n``, ``law``; force control: ``normal_force_density``, ``normal_force_density_ds``).
         layout: ``NodalLayout``; thickness: nodal ply thickness (n_local,) mm.
         margin_mm: screening margin beyond the law's own contact range.
     """
@@ -54,7 +54,7 @@ class ExplicitToolContact:
         self._eval = NodalExpression(vec, layout)
         self.force_control = self.tool.control == "force"
         if self.force_control:
-            self._G = NodalExpression(ufl.as_vector([tt.G_expr, tt.dG_expr]), layout)
+            self._G = NodalExpression(ufl.as_vector([tt.normal_force_density, tt.normal_force_density_ds]), layout)
         self.candidates = np.zeros(0, dtype=np.int64)
         self._s_screen = None
         self._moved = math.inf  # relative motion since the last screening (bound), mm
