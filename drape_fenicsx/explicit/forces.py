@@ -5,7 +5,8 @@ evaluated:
 
 | term | evaluation |
 | --- | --- |
-| membrane (+ viscosity, rate terms) | its own UFL residual, assembled by DOLFINx (1-point FFCx kernel) |
+| membrane of woven fabrics (closed-form laws) | compiled kernel of dW/dF (``explicit/woven_membrane.py``) |
+| membrane of other materials, viscosity, rate terms | their own UFL residual, assembled by DOLFINx (1-point FFCx kernel) |
 | tool contact and friction | the UFL traction at candidate nodes only (``NodalExpression``) |
 | bending | numpy/numba on the edges (``explicit/bending.py``), the same discrete energy |
 | ply-ply contact | the UFL slave traction at paired slave nodes (``explicit/ply_contact.py``) |
@@ -29,14 +30,17 @@ from drape_fenicsx.explicit.bending import NumpyBending
 from drape_fenicsx.explicit.layout import NodalLayout
 from drape_fenicsx.explicit.ply_contact import ExplicitPlyContact
 from drape_fenicsx.explicit.tool_contact import ExplicitToolContact
+from drape_fenicsx.explicit.woven_membrane import WovenMembraneForces, kernel_applies
 from drape_fenicsx.terms import DampingTerm, GravityTerm, InertiaTerm, StageHoldTerm
 
 
-def membrane_residuals(membrane):
-    """UFL residuals of a ``MembraneTerm``: (elastic energy, viscous and rate terms or None);
-    their sum is the term's residual."""
+def membrane_residuals(membrane, sections=None):
+    """UFL residuals of a ``MembraneTerm``: (elastic energy of the given sections (all: None;
+    none left: None), viscous and rate terms or None); their sum is the term's residual."""
     u, v = membrane.u, membrane.v
-    elastic = ufl.derivative(membrane.energy, u, v)
+    keep = range(len(membrane.sections)) if sections is None else sections
+    parts = [membrane.energy_densities[k] * membrane.sections[k][1] for k in keep]
+    elastic = ufl.derivative(sum(parts[1:], parts[0]), u, v) if parts else None
     rate = None
     if membrane.viscous_potential is not None:
         rate = ufl.derivative(membrane.viscous_potential, u, v)
@@ -62,8 +66,12 @@ class ExplicitForces:
         self.layout = lay = NodalLayout(ply.V, model.jit_options)
         self.X = ply.reference_points()
         jit = model.jit_options
-        elastic, rate = membrane_residuals(model.membrane)
-        self.membrane = AssembledTerm("membrane", elastic, jit)
+        # woven layers with closed-form laws: the compiled kernel; any other layer: its UFL residual
+        woven = [k for k, layer in enumerate(ply.layers) if kernel_applies(layer.material)]
+        others = [k for k in range(len(ply.layers)) if k not in woven]
+        self.woven = WovenMembraneForces(lay, self.X, ply, woven) if woven else None
+        elastic, rate = membrane_residuals(model.membrane, others)
+        self.membrane = None if elastic is None else AssembledTerm("membrane", elastic, jit)
         # assembled terms that store no elastic energy: viscosity, rate terms, pressure, add-ons
         self.body_terms = [] if rate is None else [AssembledTerm("membrane_rate", rate, jit)]
         self.hooked = []  # terms whose hooks are called every step (loads that follow the time)
@@ -129,7 +137,10 @@ class ExplicitForces:
         x = self.X + u
         E = self._element
         E[:] = 0.0
-        self.membrane.add_residual(E)
+        if self.woven is not None:
+            self.woven.add_residual(E, x)
+        if self.membrane is not None:
+            self.membrane.add_residual(E)
         if self.bending is not None:
             self.bending.update(x)
             self.bending.add_force(E)
