@@ -344,7 +344,27 @@ class ProcessSpec(Strict):
     stages: list[StageSpec] = Field(default=[], **_range("one entry per sequential forming stage (stage 1 first)"))
 
 
+class ExplicitSpec(Strict):
+    """Settings of the explicit dynamic driver (``[solver] scheme = "explicit"``)."""
+
+    mass_scaling: float | None = Field(None, ge=1, le=1e8, **_range(
+        "1 <= factor <= 1e8 (areal mass x factor; default: [solver] mass_scaling, else 1000)"))
+    time_step_safety: float = Field(0.9, gt=0, le=1, **_range("0 < factor <= 1 (of the stable step bound)"))
+    contact_damping_ratio: float = Field(0.2, ge=0, le=1, **_range("0 <= fraction of critical damping <= 1"))
+    output_rows: int = Field(100, ge=2, le=100000, **_range("2 to 100000 history rows over the run"))
+    stable_step_every: int = Field(200, ge=1, le=100000, **_range("1 to 100000 steps between stable-step updates"))
+    screening_margin_mm: float = Field(0.25, gt=0, le=50, **_range("0 < margin <= 50 mm"))
+    # Newton (the implicit solver) for one increment at rest: at the start (settle under gravity and
+    # the holders), and at the end (the trust check; its state becomes the result)
+    initial_equilibrium: bool = True
+    equilibrium_check: bool = True
+    equilibrium_increment_s: float = Field(0.01, gt=0, le=10, **_range("0 < dt <= 10 s"))
+
+
 class SolverSpec(Strict):
+    # implicit: Newton (SNES) in adaptive increments, the reference; explicit: central differences
+    scheme: Literal["implicit", "explicit"] = "implicit"
+    explicit: ExplicitSpec = ExplicitSpec()
     initial_increment_s: float = Field(0.1, gt=0, **_range("> 0 s"))
     min_increment_s: float = Field(1e-4, gt=0, **_range("> 0 s and <= initial_increment_s"))
     max_increment_s: float = Field(0.25, gt=0, **_range(">= initial_increment_s"))

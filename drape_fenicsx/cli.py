@@ -70,7 +70,9 @@ def main(argv=None) -> int:
         summary = run_case_file(args.case, comm, args.output, progress=not args.no_progress,
                                 resume=args.resume)
         if comm.rank == 0:
-            print(f"done: {summary['increments']} increments, {summary['newton_iterations']} Newton iterations, "
+            work = (f"{summary['explicit']['steps']} explicit steps" if summary.get("scheme") == "explicit"
+                    else f"{summary['newton_iterations']} Newton iterations")
+            print(f"done: {summary['increments']} increments, {work}, "
                   f"max shear angle {summary['max_shear_angle_deg']:.1f} deg, wall {summary['wall_time_s']:.1f} s")
             print(f"results in {summary['results_directory']}")
         return 0

@@ -92,8 +92,21 @@ def model_options(s) -> dict:
                 friction_model=s.friction_model, mass_scaling=s.mass_scaling)
 
 
+def explicit_friction_rate(s) -> float:
+    """The slip-rate friction regularisation (mm/s) an explicit run uses: the case's, or the fixed
+    width per increment over the initial increment (the rate it stood for)."""
+    if s.friction_regularisation_mm_s is not None:
+        return s.friction_regularisation_mm_s
+    return s.friction_regularisation_mm / s.initial_increment_s
+
+
 def build_simulation(case: Case, materials: dict, comm=MPI.COMM_WORLD, case_file=None, output_dir=None,
                      progress=True, resume=False):
+    if case.solver.scheme == "explicit":
+        from drape_fenicsx.explicit.build import build_explicit_simulation
+
+        return build_explicit_simulation(case, materials, comm, case_file=case_file, output_dir=output_dir,
+                                         progress=progress, resume=resume)
     from drape_fenicsx.model import FormingModel
     from drape_fenicsx.simulation import Simulation
     from drape_fenicsx.solver import FormingSolver

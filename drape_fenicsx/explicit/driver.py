@@ -109,6 +109,11 @@ class ExplicitDriver:
         self.work = {k: 0.0 for k in (*ExplicitForces.GROUPS, "press", "bc", "contact_damping")}
         self.kinetic_local = 0.0
         self.timings = {"forces": 0.0, "force_control": 0.0, "step": 0.0}
+        # what the implicit summary reads from its solver
+        self.total_iterations = 0
+        self.relaxed_increments = 0
+        self.dt_first = self.dt_stable
+        self.dt_min = self.dt_stable
         self._started = False
 
     # ------------------------------------------------------------------ set-up helpers
@@ -153,6 +158,7 @@ class ExplicitDriver:
         """Stable step from the element estimate at the current state (collective)."""
         self.omega2_nodes = self._nodal_omega2()
         self.dt_stable = stable_time_step(self.omega2_nodes, self.layout, self.settings.time_step_safety)
+        self.dt_min = min(getattr(self, "dt_min", self.dt_stable), self.dt_stable)
         return self.dt_stable
 
     # ------------------------------------------------------------------ stepping
@@ -276,3 +282,64 @@ class ExplicitDriver:
 
     def kinetic_energy(self) -> float:
         return self.layout.sum(self.kinetic_local)
+
+    def finite(self) -> bool:
+        """Whether the state is finite on every rank (collective)."""
+        n = self.layout.n_owned
+        ok = bool(np.isfinite(self.u[:n]).all() and np.isfinite(self.v[:n]).all())
+        return bool(self.comm.allreduce(ok, op=MPI.LAND))
+
+    def refresh(self):
+        """Re-screen the tool candidates and re-pair the plies at the current state (a checkpoint
+        is written right after, and a resumed run starts with the same refresh)."""
+        x = self.forces.X + self.u
+        for tc in self.forces.tools:
+            tc.screen(x)
+        if self.forces.ply_contact is not None:
+            self.forces.ply_contact.request_pairing()
+
+    # ------------------------------------------------------------------ state
+    _SCALARS = ("time", "steps", "dt_prev", "dt_stable", "dt_first", "dt_min", "kinetic_local",
+                "internal_energy_start")
+
+    def state(self):
+        from drape_fenicsx.terms import State
+
+        st = State(scalars={k: getattr(self, k) for k in self._SCALARS})
+        st.scalars["work"] = dict(self.work)
+        st.scalars["timings"] = dict(self.timings)
+        st.scalars["time_step_safety"] = self.settings.time_step_safety
+        st.nodal["velocity_half_step"] = (self.model.ply.V, self.v)
+        return st
+
+    def restore(self, state):
+        for k in self._SCALARS:
+            setattr(self, k, state.scalars[k])
+        self.work.update(state.scalars["work"])
+        self.timings.update(state.scalars["timings"])
+        self.settings.time_step_safety = state.scalars["time_step_safety"]
+        self.v[:] = np.asarray(state.nodal["velocity_half_step"][1]).reshape(-1, 3)
+        self._started = True
+        if self.forces.ply_contact is not None:
+            self.forces.ply_contact.start(self.u_prev)
+        self.refresh()
+
+    def snapshot(self):
+        """In-memory copy of the state (to return to after an instability)."""
+        tools = [(float(tt.s.value), float(tt.s_prev.value)) for tt in self.model.tool_terms]
+        return (self.u.copy(), self.u_prev.copy(), self.v.copy(), {k: getattr(self, k) for k in self._SCALARS},
+                dict(self.work), tools)
+
+    def restore_snapshot(self, snap):
+        u, up, v, scalars, work, tools = snap
+        self.u[:] = u
+        self.u_prev[:] = up
+        self.v[:] = v
+        for k, val in scalars.items():
+            setattr(self, k, val)
+        self.work = dict(work)
+        for tt, (s, sp) in zip(self.model.tool_terms, tools):
+            tt.s.value, tt.s_prev.value = s, sp
+        if self.forces.ply_contact is not None:
+            self.forces.ply_contact.start(self.u_prev)
+        self.refresh()

@@ -55,6 +55,10 @@ class ExplicitPlyContact:
         self.X_prev = self.positions(u_local)
         self._moved = np.inf
 
+    def request_pairing(self):
+        """Pair again before the next evaluation."""
+        self._moved = np.inf
+
     def note_motion(self, node_motion_max: float):
         self._moved += node_motion_max
         self._steps += 1

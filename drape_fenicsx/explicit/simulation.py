@@ -1,0 +1,263 @@
+"""A forming run with the explicit driver: output rows, fields, checkpoints, trust checks.
+
+The run is divided into output intervals (``ExplicitClock``): at the end of each the history
+gets a row (the tool forces averaged over the interval: a box filter of the dynamic noise),
+every ``[output] every`` rows the fields are written, every ``[output] checkpoint_every``
+rows a checkpoint. The results folder, status files, per-ply outputs, report and checkpoints
+are those of the implicit ``Simulation``.
+
+Trust checks (``summary.json`` -> ``explicit``, and the history columns):
+
+* kinetic / internal energy over the stroke (the largest ratio once the stored energy has
+  reached 5 % of its final value; above 5 % the run warns);
+* the work balance: external work = internal + kinetic + dissipated energy, relative error;
+* the largest penetration / thickness;
+* the punch force averaged over each interval, and its value at half stroke;
+* an implicit equilibrium check at the final state (``explicit/equilibrium.py``).
+
+A step whose state is not finite (an instability) is not left to crash: the run returns to the
+state of the last output row, halves the time-step safety factor and goes on; after
+``max_retries`` such cut-backs it stops with a ``ConvergenceError``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from drape_fenicsx.errors import ConvergenceError
+from drape_fenicsx.simulation import Simulation
+from drape_fenicsx.terms import State
+
+
+class ExplicitClock:
+    """Output intervals of an explicit run (the "increments" of its history and checkpoints)."""
+
+    def __init__(self, t_end: float, rows: int, max_retries: int = 4):
+        self.t_end = float(t_end)
+        self.interval = self.t_end / max(int(rows), 1)
+        self.total_cutbacks = 0
+        self.max_retries = int(max_retries)
+
+    def done(self, t: float) -> bool:
+        return t >= self.t_end * (1 - 1e-12)
+
+    def next_row_time(self, t: float) -> float:
+        k = math.floor(t / self.interval + 1e-9) + 1
+        return min(k * self.interval, self.t_end)
+
+    def state(self) -> State:
+        return State(scalars={"total_cutbacks": self.total_cutbacks})
+
+    def restore(self, state: State):
+        self.total_cutbacks = state.scalars["total_cutbacks"]
+
+
+class ExplicitSimulation(Simulation):
+    """``Simulation`` with the explicit ``driver`` (``ExplicitDriver``) instead of Newton."""
+
+    def __init__(self, model, driver, clock: ExplicitClock, equilibrium=None, initial_equilibrium=True,
+                 final_equilibrium=True, **kw):
+        super().__init__(model, driver, clock, **kw)
+        self.driver = driver
+        self.equilibrium = equilibrium  # ImplicitEquilibrium or None
+        self.initial_equilibrium = bool(initial_equilibrium) and equilibrium is not None
+        self.final_equilibrium = bool(final_equilibrium) and equilibrium is not None
+        self.equilibrium_report = None
+        self.initial_report = None
+        self._force_sums = np.zeros(len(model.tool_terms))
+        self._steps_in_row = 0
+        self._time_in_row = 0.0
+
+    # ------------------------------------------------------------------ rows
+    def record(self, its, dt):
+        d, m = self.driver, self.model
+        comm = self.comm
+        T = max(self._time_in_row, 1e-300)
+        sums = comm.allreduce(self._force_sums, op=_sum_op())
+        row = {"time_s": m.time, "dt_s": self._time_in_row / max(self._steps_in_row, 1),
+               "steps": self._steps_in_row, "stroke_mm": self.stroke()}
+        for k, tt in enumerate(m.tool_terms):
+            row[f"{tt.tool.name}_force_N"] = float(sums[k] / T)
+            if tt.force_controlled:
+                row[f"{tt.tool.name}_travel_mm"] = float(tt.s.value)
+        row["max_shear_angle_deg"] = m.max_shear_angle_deg()
+        eb = d.energy_balance()
+        row["kinetic_energy_Nmm"] = eb["kinetic_energy_Nmm"]
+        row["internal_energy_Nmm"] = eb["internal_energy_Nmm"]
+        row["external_work_Nmm"] = eb["external_work_Nmm"]
+        row["dissipated_Nmm"] = eb["dissipated_Nmm"]
+        row["energy_balance_error"] = eb["balance_error"]
+        row["stable_time_step_s"] = d.dt_stable
+        self.history.append(row)
+        if self.writer is not None:
+            self.writer.add_row(row)
+        self._force_sums[:] = 0.0
+        self._steps_in_row = 0
+        self._time_in_row = 0.0
+        return row
+
+    def state(self) -> State:
+        st = super().state()
+        st.scalars["row_sums"] = {"forces": self._force_sums.tolist(), "steps": self._steps_in_row,
+                                  "time": self._time_in_row}
+        return st
+
+    def restore(self, state: State):
+        super().restore(state)
+        rs = state.scalars["row_sums"]
+        self._force_sums[:] = rs["forces"]
+        self._steps_in_row, self._time_in_row = rs["steps"], rs["time"]
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> dict:
+        wall0 = time.perf_counter()
+        m, c, d = self.model, self.control, self.driver
+        try:
+            if self.resume:
+                self.resume_from_checkpoint()
+            else:
+                self.check_initial_state()
+                if self.initial_equilibrium:  # settle under gravity and the holders, at rest
+                    self.initial_report = self.equilibrium.solve_at_rest(d.time)
+                d.start()
+        except Exception as err:
+            if self.writer is not None:
+                self.writer.fail(str(err), m.time)
+            raise
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+            bar = tqdm(total=c.t_end, initial=m.time, unit="s", desc=self.title,
+                       bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} s [{elapsed}<{remaining}] {postfix}")
+        self._activate(d.time)
+        if not self.resume:
+            self.write_fields()
+        snapshot = d.snapshot()
+        try:
+            while not c.done(d.time):
+                t_row = c.next_row_time(d.time)
+                while d.time < t_row * (1 - 1e-13):
+                    t_stage = next((a for a, _ in self.activations if a > d.time + 1e-12), None)
+                    t_stop = t_row if t_stage is None else min(t_row, t_stage)
+                    dt = min(d.dt_stable, t_stop - d.time)
+                    if t_stop - d.time - dt < 1e-9 * dt:
+                        dt = t_stop - d.time
+                    d.step(dt)
+                    for k, tc in enumerate(d.forces.tools):
+                        self._force_sums[k] += float(np.dot(tc.force_local, tc.direction)) * dt
+                    self._steps_in_row += 1
+                    self._time_in_row += dt
+                    if d.steps % 50 == 0 and not d.finite():
+                        self._cut_back(snapshot)
+                        t_row = c.next_row_time(d.time)
+                        continue
+                    self._activate(d.time)
+                if not d.finite():
+                    self._cut_back(snapshot)
+                    continue
+                m.time = d.time
+                self.increments += 1
+                row = self.record(0, d.dt_prev)
+                for observer in self.on_accept:
+                    observer(self)
+                if self.increments % self.output_every == 0 or c.done(d.time):
+                    self.write_fields()
+                if (self.checkpoint_every and self.writer is not None and not c.done(d.time)
+                        and self.increments % self.checkpoint_every == 0):
+                    d.refresh()  # re-pair and re-screen here, as a resumed run does
+                    self.write_checkpoint(wall0)
+                snapshot = d.snapshot()
+                if bar is not None:
+                    bar.update(c.interval)
+                    bar.set_postfix_str(f"stroke {row['stroke_mm']:.1f} mm, {d.steps} steps, dt {d.dt_stable:.2g} s")
+        except ConvergenceError as err:
+            if bar is not None:
+                bar.close()
+            if self.writer is not None:
+                self.write_fields()
+                self.finish_outputs()
+                self.writer.fail(str(err), d.time, increments=self.increments)
+            raise
+        except BaseException as err:  # not collective: the other ranks may not have raised
+            if bar is not None:
+                bar.close()
+            if self.writer is not None:
+                self.writer.fail(f"{type(err).__name__}: {err}", d.time, collective=False, increments=self.increments)
+            raise
+        if bar is not None:
+            bar.close()
+        if self.final_equilibrium:
+            self.equilibrium_report = self.equilibrium.final_check(self)
+            self.write_fields()
+        summary = self.summary(self._wall_before + time.perf_counter() - wall0)
+        summary["wall_time_this_process_s"] = time.perf_counter() - wall0
+        if self.writer is not None:
+            if self.png:
+                self.write_png()
+            self.finish_outputs(summary)
+            self.writer.finish(summary)
+        return summary
+
+    def _cut_back(self, snapshot):
+        """An instability: back to the last row's state with half the safety factor."""
+        d, c = self.driver, self.control
+        c.total_cutbacks += 1
+        if c.total_cutbacks > c.max_retries:
+            raise ConvergenceError(
+                f"the explicit integration became unstable at t = {d.time:.6g} s even with the time-step "
+                f"safety factor cut to {d.settings.time_step_safety:.3g} ({self.increments} output rows kept). "
+                "Check the mass scaling, the contact penalty and the tool set-up.")
+        d.restore_snapshot(snapshot)
+        d.settings.time_step_safety *= 0.5
+        d.update_stable_step()
+        self._force_sums[:] = 0.0
+        self._steps_in_row = 0
+        self._time_in_row = 0.0
+
+    # ------------------------------------------------------------------ summary
+    def summary(self, wall: float) -> dict:
+        s = super().summary(wall)
+        d = self.driver
+        for key in ("newton_iterations", "relaxed_increments", "max_inertia_force_N", "inertia_to_punch_force_ratio"):
+            s.pop(key, None)
+        s["scheme"] = "explicit"
+        s["increments"] = self.increments
+        hist = self.history
+        ie_final = hist[-1]["internal_energy_Nmm"] if hist else 0.0
+        ratios = [r["kinetic_energy_Nmm"] / r["internal_energy_Nmm"] for r in hist
+                  if r["internal_energy_Nmm"] > 0.05 * ie_final and r["internal_energy_Nmm"] > 0]
+        ke_ie = max(ratios, default=None)
+        stroke_key = f"{self.stroke_tool}_force_N" if self.stroke_tool else None
+        half = None
+        if stroke_key and hist:
+            strokes = np.array([r["stroke_mm"] for r in hist])
+            half = float(np.interp(0.5 * strokes[-1], strokes, [r[stroke_key] for r in hist]))
+        steps = max(d.steps, 1)
+        s["explicit"] = {
+            "steps": d.steps,
+            "mass_scaling": d.settings.mass_scaling,
+            "time_step_safety": d.settings.time_step_safety,
+            "stable_time_step_s": {"first": d.dt_first, "min": d.dt_min, "last": d.dt_stable},
+            "ms_per_step": {k: 1e3 * v / steps for k, v in d.timings.items()},
+            "kinetic_to_internal_max": ke_ie,
+            "kinetic_to_internal_warning": bool(ke_ie is not None and ke_ie > 0.05),
+            "energy": d.energy_balance(),
+            "punch_force_at_half_stroke_N": half,
+            "force_filter": f"average over each output interval of {self.control.interval:.4g} s",
+            "instability_cutbacks": self.control.total_cutbacks,
+            "equilibrium_check": self.equilibrium_report,
+            "initial_equilibrium": self.initial_report,
+        }
+        s["kinetic_to_internal_max"] = ke_ie
+        s["equilibrium_residual_N"] = (None if self.equilibrium_report is None
+                                       else self.equilibrium_report.get("residual_after_N"))
+        return s
+
+
+def _sum_op():
+    from mpi4py import MPI
+
+    return MPI.SUM
