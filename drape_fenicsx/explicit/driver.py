@@ -224,7 +224,7 @@ class ExplicitDriver:
         self.time = t_new
         self.dt_prev = dt
         self.steps += 1
-        motion = lay.comm.allreduce(float(np.abs(u_new - self.u_prev[:n]).max(initial=0.0)), op=MPI.MAX)
+        motion = float(np.abs(u_new - self.u_prev[:n]).max(initial=0.0))  # this rank's
         for tc in fz.tools:
             tc.note_motion(motion)
         if fz.ply_contact is not None:

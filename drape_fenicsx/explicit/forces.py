@@ -84,7 +84,7 @@ class ExplicitForces:
             self.bending = NumpyBending(lay, b.law, b.D, self.X)
         self.ply_contact = None
         if model.ply_contact is not None:
-            self.ply_contact = ExplicitPlyContact(model.ply_contact, lay, repair_fraction=repair_fraction)
+            self.ply_contact = ExplicitPlyContact(model.ply_contact, lay, self.X, repair_fraction=repair_fraction)
         self.gravity = None
         self.damping = None
         self.hold = None
@@ -186,5 +186,6 @@ class ExplicitForces:
         m = self.model
         e = m.comm.allreduce(fem.assemble_scalar(m.membrane.energy_form))
         if self.bending is not None:
+            self.bending.update(self.positions())  # (the moments of the next step are the same)
             e += self.bending.energy()
         return e

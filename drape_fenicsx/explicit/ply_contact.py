@@ -8,8 +8,8 @@ are taken over the last step, the master triangle of the previous step (P0) give
 
 Pairing (closest master triangle of the nearest lower ply, KD-tree) is refreshed when the
 largest nodal motion since the last pairing reaches ``repair_fraction`` of the element size,
-and at least every ``repair_every`` steps. Master nodes owned by another rank get their
-reaction through one all-to-all exchange per step.
+and at least every ``repair_every`` steps. Each rank exchanges with the others, once per step,
+only the positions of the master nodes its slaves need and the reactions on them.
 """
 
 from __future__ import annotations
@@ -21,112 +21,160 @@ from drape_fenicsx.explicit.layout import NodalExpression
 
 
 class ExplicitPlyContact:
-    def __init__(self, pc, layout, repair_fraction=0.1, repair_every=200):
+    """Explicit evaluation of a ``PlyContact`` (module docstring)."""
+
+    def __init__(self, pc, layout, X, repair_fraction=0.1, repair_every=200, check_every=10):
         self.pc = pc
+        self.X = X  # reference positions of the local nodes
         self.layout = layout
         self.comm = layout.comm
         self.m = layout.lumped_area
         self._f = NodalExpression(pc.traction, layout)
         self.repair_distance = float(repair_fraction) * pc.h
         self.repair_every = int(repair_every)
-        self._moved = np.inf
+        self.check_every = int(check_every)
+        self._moved = np.inf  # this rank's largest motion since the last pairing (bound), mm
         self._steps = 0
+        self._pair_now = True
         self.pairings = 0
         imap = pc.V.dofmap.index_map
-        self.r0 = imap.local_range[0]
-        starts = np.array([r[0] for r in pc.ranges] + [pc.N])
-        self._owner_starts = starts
-        self.X_prev = None
-        self.force_local = 0.0
-
-    def positions(self, u_local: np.ndarray) -> np.ndarray:
-        """Current positions of every node of the stack (global numbering) on every rank."""
-        n = self.layout.n_owned
-        parts = self.comm.allgather(u_local[:n])
-        U = np.empty((self.pc.N, 3))
-        for (g, _), d in zip(self._global_parts, parts):
-            U[g] = d
-        return self.pc.X_ref + U
+        self.r0, self.r1 = imap.local_range
+        self._owner_starts = np.array([r[0] for r in pc.ranges] + [pc.N])
+        self.Xc_prev = None
 
     def start(self, u_local):
-        """Call once before the first step (state at rest)."""
-        n = self.layout.n_owned
-        self._global_parts = self.comm.allgather((self.pc.global_nodes[:n], None))
-        self.X_prev = self.positions(u_local)
-        self._moved = np.inf
+        """Before the first step (and after a restore): pair at the state u_local (u_{n-1})."""
+        self._u_prev_local = u_local.copy()
+        self._pair_now = True
 
     def request_pairing(self):
         """Pair again before the next evaluation."""
-        self._moved = np.inf
+        self._pair_now = True
 
     def note_motion(self, node_motion_max: float):
+        """This rank's largest nodal motion of a step (mm)."""
         self._moved += node_motion_max
         self._steps += 1
+        if self._steps % self.check_every == 0:  # the pairing decision is collective
+            moved = self.comm.allreduce(self._moved, op=_max())
+            if moved >= self.repair_distance or self._steps >= self.repair_every:
+                self._pair_now = True
 
-    def add_residual(self, R: np.ndarray, u_local: np.ndarray):
-        """R (owned rows) += contact residual at displacement u_local (remote masters exchanged).
-        The previous step's positions (start() / last call) give the master increment."""
+    # ------------------------------------------------------------------ pairing and exchange
+    def _pair(self, u_prev_local):
+        """Pair at the positions u_prev_local (the previous step) and build the exchange."""
         pc = self.pc
-        X = self.positions(u_local)
-        if self._moved >= self.repair_distance or self._steps >= self.repair_every:
-            self._pair(self.X_prev)
-        ok = pc.pairs >= 0
-        sl = pc.slaves[ok]
-        tri = pc.tri[pc.pairs[ok]]
-        xi, n, xm, dxm = _project(X, self.X_prev, pc.global_nodes[sl], tri)
-        self._set_fields(sl, xi, n, xm, dxm, tri)
-        f = self._f(sl) * self.m[sl, None]
-        R[sl] -= f
-        # masters: +xi_j m f, added locally when owned, else sent to the owner
-        rows = tri.reshape(-1)
-        vals = (xi[:, :, None] * f[:, None, :]).reshape(-1, 3)
-        self._add_global(R, rows, vals)
-        self.X_prev = X
-        self.slaves_paired = sl
-        self.xi = xi
-        return f
-
-    def _pair(self, X_start):
-        pc = self.pc
-        # PlyContact pairs at the positions of u_prev (the start of its increment)
-        U = X_start - pc.X_ref
         n = self.layout.n_owned
         u_prev = pc.lam.u_prev.x.array.reshape(-1, 3)
         saved = u_prev.copy()
-        u_prev[:n] = U[pc.global_nodes[:n]]
-        pc.new_increment()
+        u_prev[:n] = u_prev_local[:n]
+        pc.new_increment()  # PlyContact pairs at the positions of its u_prev
         u_prev[:] = saved
+        ok = pc.pairs >= 0
+        self.slaves = pc.slaves[ok].astype(np.int64)
+        tri_g = pc.tri[pc.pairs[ok]]  # (n, 3) global node ids
+        self.master_thickness = pc.thick_layer[pc.tri_layer[pc.pairs[ok]]]
+        self.master_layer = pc.tri_layer[pc.pairs[ok]]
+        needed, tri_c = np.unique(tri_g, return_inverse=True)
+        self.tri_c = tri_c.reshape(-1, 3).astype(np.int64)
+        owner = np.searchsorted(self._owner_starts, needed, side="right") - 1
+        me, size = self.comm.rank, self.comm.size
+        self._own_c = np.flatnonzero(owner == me)  # compact entries owned here
+        self._own_local = needed[self._own_c] - self.r0
+        self._recv_c = [np.flatnonzero(owner == r) for r in range(size)]  # compact entries from rank r
+        self._recv_c[me] = np.zeros(0, dtype=np.int64)
+        requests = self.comm.alltoall([needed[c] for c in self._recv_c]) if size > 1 else [np.zeros(0, np.int64)]
+        self._send_local = [np.asarray(g, dtype=np.int64) - self.r0 for g in requests]  # owned rows others need
+        self._send_local[me] = np.zeros(0, dtype=np.int64)
+        self._nc = needed.size
+        self._counts_in = np.array([3 * c.size for c in self._recv_c], dtype=np.int64)  # gather: received
+        self._counts_out = np.array([3 * c.size for c in self._send_local], dtype=np.int64)  # gather: sent
+        self.Xc_prev = self._gather(self.X + u_prev_local)
         self._moved = 0.0
         self._steps = 0
+        self._pair_now = False
         self.pairings += 1
 
-    def _set_fields(self, sl, xi, n, xm, dxm, tri):
+    def _gather(self, x_local):
+        """Positions (compact, n_needed x 3) of the master nodes from the local positions x_local."""
+        out = np.empty((self._nc, 3))
+        out[self._own_c] = x_local[self._own_local]
+        if self.comm.size > 1:
+            send = [x_local[idx] for idx in self._send_local]
+            for r, vals in enumerate(_exchange(self.comm, send, self._counts_out, self._counts_in)):
+                if self._recv_c[r].size:
+                    out[self._recv_c[r]] = vals
+        return out
+
+    def _scatter_add(self, R, compact_forces):
+        """R (owned rows) += forces on the compact master nodes, remote ones sent to their owners."""
+        _add_rows(R, self._own_local, compact_forces[self._own_c])
+        if self.comm.size > 1:
+            send = [compact_forces[c] for c in self._recv_c]
+            for r, vals in enumerate(_exchange(self.comm, send, self._counts_in, self._counts_out)):
+                if self._send_local[r].size:
+                    _add_rows(R, self._send_local[r], vals)
+
+    # ------------------------------------------------------------------ residual
+    def add_residual(self, R: np.ndarray, u_local: np.ndarray):
+        """R (owned rows) += contact residual at displacement u_local; the previous step's
+        positions give the master increment."""
+        pc = self.pc
+        if self._pair_now:
+            self._pair(self._u_prev_local)
+        x = self.X + u_local
+        Xc = self._gather(x)
+        sl = self.slaves
+        xi, n, xm, dxm = _project(x, Xc, self.Xc_prev, sl, self.tri_c)
+        self._set_fields(sl, n, xm, dxm)
+        f = self._f(sl) * self.m[sl, None]
+        R[sl] -= f
+        cf = np.zeros((self._nc, 3))
+        _add_master(cf, self.tri_c, xi, f)
+        self._scatter_add(R, cf)
+        self.Xc_prev = Xc
+        self._u_prev_local = u_local.copy()
+        self.xi = xi
+        return f
+
+    def _set_fields(self, sl, n, xm, dxm):
         pc = self.pc
         for fn, vals in ((pc.xm, xm), (pc.dxm, dxm), (pc.nm, n)):
             arr = fn.x.array.reshape(-1, 3)
-            arr[:] = 0.0
             arr[sl] = vals
-        pc.tm.x.array[:] = 0.0
-        pc.tm.x.array[sl] = pc.thick_layer[pc.tri_layer[pc.pairs[pc.pairs >= 0]]]
-        pc.active.x.array[:] = 0.0
-        on = np.ones(sl.size)
+        pc.tm.x.array[sl] = self.master_thickness
         lam = pc.lam
-        if lam.activity is not None:
-            act = np.array(sorted(lam.active_layers))
-            on = (np.isin(lam.node_layer[sl], act) & np.isin(pc.tri_layer[pc.pairs[pc.pairs >= 0]], act)).astype(float)
+        act = np.array(sorted(lam.active_layers))
+        on = (np.isin(lam.node_layer[sl], act) & np.isin(self.master_layer, act)).astype(float)
+        pc.active.x.array[:] = 0.0
         pc.active.x.array[sl] = on
 
-    def _add_global(self, R, rows, vals):
-        owner = np.searchsorted(self._owner_starts, rows, side="right") - 1
-        me = self.comm.rank
-        mine = owner == me
-        _add_rows(R, rows[mine] - self.r0, vals[mine])
-        if self.comm.size == 1:
-            return
-        send = [(rows[owner == r], vals[owner == r]) for r in range(self.comm.size)]
-        for r, (g, v) in enumerate(self.comm.alltoall(send)):
-            if r != me and g.size:
-                _add_rows(R, g - self.r0, v)
+
+def _exchange(comm, send, counts, rcounts):
+    """All-to-all of (rows, 3) float arrays: send[r] (counts[r] values) goes to rank r; returns
+    what each rank sent here (rcounts[r] values from rank r)."""
+    sbuf = np.concatenate([a.reshape(-1) for a in send]) if counts.sum() else np.zeros(0)
+    rbuf = np.empty(int(rcounts.sum()))
+    comm.Alltoallv([sbuf, counts], [rbuf, rcounts])
+    out, k = [], 0
+    for c in rcounts:
+        out.append(rbuf[k:k + c].reshape(-1, 3))
+        k += c
+    return out
+
+
+def _max():
+    from mpi4py import MPI
+
+    return MPI.MAX
+
+
+@njit(cache=True)
+def _add_master(cf, tri_c, xi, f):
+    for k in range(tri_c.shape[0]):
+        for j in range(3):
+            for i in range(3):
+                cf[tri_c[k, j], i] += xi[k, j] * f[k, i]
 
 
 @njit(cache=True)
@@ -137,8 +185,8 @@ def _add_rows(R, rows, vals):
 
 
 @njit(cache=True)
-def _project(X, X0, slaves, tri):
-    """``drape_fenicsx.ply_contact._project`` for slaves ``X[slaves]`` on triangles ``X[tri]``
+def _project(Xs, X, X0, slaves, tri):
+    """``drape_fenicsx.ply_contact._project`` for slaves ``Xs[slaves]`` on triangles ``X[tri]``
     (the master increment from ``X0[tri]``), compiled: same arithmetic, one pass per pair."""
     npair = slaves.size
     xi = np.empty((npair, 3))
@@ -163,10 +211,10 @@ def _project(X, X0, slaves, tri):
         dist = 0.0
         for i in range(3):
             nv[i] /= ln
-            dist += (X[s, i] - X[a, i]) * nv[i]
+            dist += (Xs[s, i] - X[a, i]) * nv[i]
         d00 = d01 = d11 = d20 = d21 = 0.0
         for i in range(3):
-            v2[i] = X[s, i] - dist * nv[i] - X[a, i]
+            v2[i] = Xs[s, i] - dist * nv[i] - X[a, i]
             d00 += v0[i] * v0[i]
             d01 += v0[i] * v1[i]
             d11 += v1[i] * v1[i]

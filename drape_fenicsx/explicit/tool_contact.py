@@ -80,7 +80,8 @@ class ExplicitToolContact:
         self.screenings += 1
 
     def note_motion(self, node_motion_max: float):
-        """Record the largest nodal motion of a step (mm, global max) for the screening bound."""
+        """Record this rank's largest nodal motion of a step (mm) for the screening bound (the
+        candidates are this rank's nodes: the decision to screen again is local)."""
         self._moved += node_motion_max
 
     def _needs_screen(self):
@@ -104,7 +105,7 @@ class ExplicitToolContact:
             tt.s.value = s
             self.refresh(x)
             vals = self._G(self.candidates)
-            G = comm.allreduce(float(np.dot(self.m[self.candidates], vals[:, 0])), op=MPI.SUM)
+            G, dG = comm.allreduce(self.m[self.candidates] @ vals, op=MPI.SUM)  # one reduction
             r = G - target
             if abs(r) <= tol:
                 break
@@ -112,7 +113,6 @@ class ExplicitToolContact:
                 lo = max(lo, s)
             else:
                 hi = min(hi, s)
-            dG = comm.allreduce(float(np.dot(self.m[self.candidates], vals[:, 1])), op=MPI.SUM)
             s_new = s - r / dG if dG > 0 else (s + probe if r < 0 else s - probe)
             if not (lo < s_new < hi):
                 if math.isfinite(lo) and math.isfinite(hi):

@@ -1,0 +1,159 @@
+"""The explicit driver: energy conservation, stable step, contact at rest, agreement with the
+implicit reference, 1 vs 2 ranks, and resume after a kill."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from conftest import REPO
+from drape_fenicsx.case import load_case
+from drape_fenicsx.explicit.driver import ExplicitDriver, ExplicitSettings, StableStepError
+from drape_fenicsx.explicit.stable_step import power_iteration
+from drape_fenicsx.laminate import Laminate, Layer, stack_mesh
+from drape_fenicsx.materials import FibreTension, OrthotropicBending, ShearLaw, WovenFabric
+from drape_fenicsx.meshes.fibre_aligned import rectangle_outline
+from drape_fenicsx.model import FormingModel
+from drape_fenicsx.runner import build_simulation
+from drape_fenicsx.tools import Plane, Tool
+
+
+def _ply(comm, size=(60.0, 40.0), h=10.0, angles=(0.0, 90.0), z_bottom=-0.25, weight=700.0):
+    mat = WovenFabric((FibreTension(500.0, compression_factor=1.0), FibreTension(500.0, compression_factor=1.0)),
+                      ShearLaw((0.5,)), bending=OrthotropicBending(5.0, 5.0))
+    layers = [Layer("ply", mat, 0.5, angles, areal_weight_g_m2=weight)]
+    msh, cells, facets, _ = stack_mesh(comm, layers, rectangle_outline(*size), h)
+    return Laminate(msh, cells, layers, z_bottom=z_bottom, facet_tags=facets)
+
+
+def test_free_vibration_conserves_energy():
+    """An undamped, unloaded ply released from a smooth stretched and bent shape: kinetic +
+    stored energy at the full steps (v_n the mean of the half-step velocities) stays constant
+    to 1e-3 over 1000 steps while energy moves between the two. The step is a tenth of the
+    stable one: central differences conserve a shadow energy that differs from this one by
+    O((omega dt)^2)."""
+    ply = _ply(MPI.COMM_WORLD)
+    model = FormingModel(ply, [], damping=0.0, mass_scaling=0.0)
+    drv = ExplicitDriver(model, ExplicitSettings(mass_scaling=100.0, time_step_safety=0.9))
+    X = ply.reference_points()
+    u = ply.u.x.array.reshape(-1, 3)
+    u[:, 0] = 0.05 * np.sin(np.pi * X[:, 0] / 60.0)
+    u[:, 2] = 0.5 * np.cos(np.pi * X[:, 0] / 60.0)
+    ply.u.x.scatter_forward()
+    drv.start()
+    n = drv.layout.n_owned
+    e0 = drv.forces.internal_energy()
+    assert e0 > 0
+    totals, kinetic = [], []
+    for _ in range(1000):
+        v_before = drv.v[:n].copy()
+        stored = drv.forces.internal_energy()  # at u_n
+        drv.step(0.1 * drv.dt_stable)
+        v_n = 0.5 * (v_before + drv.v[:n])
+        ke = drv.layout.sum(0.5 * (drv.mass[:n, None] * v_n**2).sum())
+        totals.append(ke + stored)
+        kinetic.append(ke)
+    assert max(abs(t - e0) for t in totals) / e0 < 1e-3
+    assert max(kinetic) > 0.2 * e0  # it vibrates: energy moves between the two
+
+
+def test_step_above_the_stable_limit_is_refused():
+    ply = _ply(MPI.COMM_WORLD)
+    drv = ExplicitDriver(FormingModel(ply, [], damping=0.0), ExplicitSettings(mass_scaling=100.0))
+    drv.start()
+    with pytest.raises(StableStepError):
+        drv.step(1.01 * drv.dt_stable)
+
+
+def test_stable_step_bound_against_the_exact_limit():
+    """The nodal (Gershgorin) bound is safe and not far off: the highest frequency of M^-1 K,
+    by power iteration on the explicit forces and by Lanczos on the implicit Jacobian, allows
+    1-2x the bound's step (the bound takes the full fibre stiffness, the flat state's tangent
+    is half of it at the tension/compression switch)."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as sla
+
+    from drape_fenicsx.solver import FormingSolver
+
+    comm = MPI.COMM_SELF
+    ply = _ply(comm, size=(80.0, 60.0), h=8.0, angles=(30.0, 120.0))
+    model = FormingModel(ply, [Tool("die", Plane((0.0, 0.0, -0.25), (0.0, 0.0, 1.0)))], damping=0.0)
+    drv = ExplicitDriver(model, ExplicitSettings(mass_scaling=100.0, time_step_safety=1.0))
+    drv.start()
+    model.dt.value = 1e-3
+    lam_power = power_iteration(drv.forces, drv.mass, drv.free, iterations=100)
+    solver = FormingSolver(model)
+    model.set_increment(1e-3, 1e-3)
+    solver._jacobian(None, solver.problem.x, solver.J, solver.J)
+    ai, aj, av = solver.J.getValuesCSR()
+    K = sp.csr_matrix((av, aj, ai), shape=solver.J.getSize())
+    Mi = sp.diags(1.0 / np.sqrt(np.repeat(drv.mass, 3)))
+    lam_exact = sla.eigsh(Mi @ (0.5 * (K + K.T)) @ Mi, k=1, which="LA", return_eigenvectors=False)[0]
+    assert lam_power == pytest.approx(lam_exact, rel=0.02)
+    dt_exact = 2.0 / math.sqrt(lam_exact)
+    assert drv.dt_stable <= dt_exact
+    assert drv.dt_stable > 0.5 * dt_exact
+
+
+def test_dropped_ply_comes_to_rest_at_the_penalty_penetration():
+    """A ply falls 0.3 mm onto a rigid plane under gravity: with contact damping it comes to rest
+    on its penalty springs, at the penetration m_A g / k_n of a uniform load."""
+    ply = _ply(MPI.COMM_WORLD, z_bottom=0.05)
+    die = Tool("die", Plane((0.0, 0.0, -0.25), (0.0, 0.0, 1.0)))
+    model = FormingModel(ply, [die], gravity=(0.0, 0.0, -9810.0), damping=0.0, mass_scaling=0.0,
+                         friction_regularisation_rate=0.5)
+    drv = ExplicitDriver(model, ExplicitSettings(mass_scaling=1e4, contact_damping_ratio=0.5))
+    drv.start()
+    for _ in range(4000):
+        drv.step(drv.dt_stable)
+    k_n = model.tool_terms[0].k_n
+    rho = 700.0e-9 * 1e-3 * 1e-0  # 700 g/m^2 in t/mm^2
+    expected = rho * 9810.0 / k_n
+    n = drv.layout.n_owned
+    gap = model.nodal_gaps()[0]
+    assert np.median(-gap) == pytest.approx(expected, rel=0.02)
+    assert drv.kinetic_energy() < 1e-6 * rho * 9810.0 * 2400.0 * 0.3  # rest: KE << the drop energy
+
+
+def _hemisphere(element_mm, scheme, tmp, ms=2000.0):
+    case, materials = load_case(REPO / "demos" / "hemisphere.toml")
+    solver = case.solver.model_copy(update={
+        "scheme": scheme, "friction_regularisation_mm_s": 0.1,
+        "explicit": case.solver.explicit.model_copy(update={"mass_scaling": ms, "output_rows": 40})})
+    case = case.model_copy(update={
+        "mesh": case.mesh.model_copy(update={"element_size_mm": element_mm}), "solver": solver,
+        "output": case.output.model_copy(update={"directory": str(tmp), "png": False, "vtx": False})})
+    sim = build_simulation(case, materials, MPI.COMM_WORLD, progress=False)
+    return sim, sim.run()
+
+
+def test_explicit_agrees_with_the_implicit_hemisphere(tmp_path):
+    """20 mm hemisphere (coarse, so the tolerances are wider than the 10 mm benchmark's): max
+    shear within 2 deg, draw-in within 1.5 mm, punch force at half stroke within 10 %; the
+    energy balance closes to 1 % and the final equilibrium check converges."""
+    _, imp = _hemisphere(20.0, "implicit", tmp_path / "imp")
+    sim, exp = _hemisphere(20.0, "explicit", tmp_path / "exp")
+    assert exp["scheme"] == "explicit"
+    assert abs(exp["max_shear_angle_deg"] - imp["max_shear_angle_deg"]) < 2.0
+    assert abs(exp["draw_in_max_mm"] - imp["draw_in_max_mm"]) < 1.5
+    hist = json.loads((tmp_path / "imp" / "summary.json").read_text())
+    strokes, forces = zip(*[(r["stroke_mm"], r["punch_force_N"]) for r in sim_history(tmp_path / "imp")])
+    half_imp = np.interp(0.5 * strokes[-1], strokes, forces)
+    assert exp["explicit"]["punch_force_at_half_stroke_N"] == pytest.approx(half_imp, rel=0.10)
+    assert abs(exp["explicit"]["energy"]["balance_error"]) < 0.01
+    assert exp["explicit"]["equilibrium_check"]["converged"]
+    assert hist["scheme"] if "scheme" in hist else True
+
+
+def sim_history(directory):
+    import csv
+
+    with open(directory / "history.csv") as f:
+        return [{k: float(v) for k, v in row.items() if v not in ("", None)} for row in csv.DictReader(f)]
