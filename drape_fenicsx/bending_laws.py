@@ -2,7 +2,7 @@
 
 Fabrics held together by a binder, a stitch or friction between the filaments bend stiffly at
 small curvature and soften once the bond yields or the filaments on the compressed side
-buckle (seed 000 section 3.3 measures a bending stiffness that depends on the overhang; the
+buckle (the fibre-placement paper section 3.3 measures a bending stiffness that depends on the overhang; the
 binder fabric of ``../shared/data/real/bending_moment_curvature_binder_fabric.csv`` softens
 beyond about 2.3 1/m). These laws give the moment per unit width of each fibre direction as
 a nonlinear function of the curvature along that direction:
@@ -270,83 +270,3 @@ class NonlinearBending:
         """Uniaxial moment of fibre direction 1 or 2 at curvatures kappa (for plots)."""
         law = self.warp if direction == 1 else self.weft
         return law.moment(kappa)
-
-
-# ----------------------------------------------------------------------------- case-file keys
-# A material card with a nonlinear bending law:
-#
-#   [materials.binder]
-#   type = "woven_nonlinear_bending"          # everything else as type = "woven"
-#   ...
-#   [materials.binder.bending]
-#   warp = { type = "softening", D0_Nmm = 119.0, D_inf_Nmm = 3.3, kappa_c_per_mm = 2.3e-3, sharpness = 4.0 }
-#   weft = { type = "table", curvature_per_mm = [0.0, 0.002, 0.02], moment_Nmm_per_mm = [0.0, 0.24, 0.39] }
-#
-# The type is registered with ``case.register_material`` when this module is imported.
-from typing import Literal, Union  # noqa: E402
-
-from pydantic import Field, model_validator  # noqa: E402
-
-from drape_fenicsx.case import Strict, WovenSpec, register_material  # noqa: E402
-
-
-class SofteningMomentSpec(Strict):
-    type: Literal["softening"]
-    D0_Nmm: float = Field(gt=0, description="> 0 N mm (initial bending stiffness per unit width)")
-    D_inf_Nmm: float = Field(gt=0, description="> 0 N mm and <= D0_Nmm (tangent stiffness beyond the knee)")
-    kappa_c_per_mm: float = Field(gt=0, description="> 0 1/mm (knee curvature)")
-    sharpness: float = Field(4.0, gt=0, description="> 0 (knee sharpness n)")
-
-    @model_validator(mode="after")
-    def _check(self):
-        if self.D_inf_Nmm > self.D0_Nmm:
-            raise ValueError("D_inf_Nmm must not exceed D0_Nmm")
-        return self
-
-    def build(self):
-        return SofteningMoment(self.D0_Nmm, self.D_inf_Nmm, self.kappa_c_per_mm, self.sharpness)
-
-
-class TabulatedMomentSpec(Strict):
-    type: Literal["table"]
-    curvature_per_mm: list[float] = Field(min_length=2, description="from 0, strictly increasing (1/mm)")
-    moment_Nmm_per_mm: list[float] = Field(min_length=2, description="from 0, strictly increasing (N mm/mm)")
-
-    @model_validator(mode="after")
-    def _check(self):
-        TabulatedMoment(tuple(self.curvature_per_mm), tuple(self.moment_Nmm_per_mm))
-        return self
-
-    def build(self):
-        return TabulatedMoment(tuple(self.curvature_per_mm), tuple(self.moment_Nmm_per_mm))
-
-
-class LinearMomentSpec(Strict):
-    type: Literal["linear"]
-    D_Nmm: float = Field(gt=0, description="> 0 N mm")
-
-    def build(self):
-        return LinearMoment(self.D_Nmm)
-
-
-MomentSpec = Union[SofteningMomentSpec, TabulatedMomentSpec, LinearMomentSpec]
-
-
-class NonlinearBendingSpec(Strict):
-    warp: MomentSpec = Field(discriminator="type")
-    weft: MomentSpec = Field(discriminator="type")
-    D12_Nmm: float = Field(0.0, ge=0, description=">= 0 N mm")
-    D66_Nmm: float | None = Field(None, gt=0, description="> 0 N mm (twist)")
-
-    def build(self):
-        return NonlinearBending(self.warp.build(), self.weft.build(), self.D12_Nmm, self.D66_Nmm)
-
-
-class WovenNonlinearBendingSpec(WovenSpec):
-    """``type = "woven"`` with a ``NonlinearBendingSpec`` bending table."""
-
-    type: Literal["woven_nonlinear_bending"]
-    bending: NonlinearBendingSpec | None = None
-
-
-register_material("woven_nonlinear_bending", WovenNonlinearBendingSpec)

@@ -209,12 +209,10 @@ class PlyContact(Term):
         self._D = fem.Function(T3)
         self._p = fem.Function(P1, name="ply_contact_pressure_MPa")
         self._g = fem.Function(P1, name="ply_gap_mm")
-        self._slip = fem.Function(V)
         self._f_expr = fem.Expression(f, pts, jit_options=jit_options)
         self._D_expr = fem.Expression(D, T3.element.interpolation_points, jit_options=jit_options)
         self._p_expr = fem.Expression(self.active * p, P1.element.interpolation_points, jit_options=jit_options)
         self._g_expr = fem.Expression(gap, P1.element.interpolation_points, jit_options=jit_options)
-        self._slip_expr = fem.Expression(slip, pts, jit_options=jit_options)
         if self.t_hist is not None:
             self._tf_expr = fem.Expression(self.active * t_f, pts, jit_options=jit_options)
             self._tf_new = fem.Function(V)
@@ -379,13 +377,30 @@ class PlyContact(Term):
         """Contact pressure / gap / slip of the last converged state (owned slaves)."""
         self._p.interpolate(self._p_expr)
         self._g.interpolate(self._g_expr)
-        self._slip.interpolate(self._slip_expr)
         if self.t_hist is not None:
             self._tf_new.interpolate(self._tf_expr)
             self.t_hist.x.array[:] = self._tf_new.x.array
-        s = np.linalg.norm(self._slip.x.array.reshape(-1, 3)[: self.n_owned], axis=1)
-        self.slip_accumulated += np.where(self.active.x.array[: self.n_owned] > 0, s, 0.0)
+        self.slip_accumulated[self.slaves[self.pairs >= 0]] += self.interface_slip_increment()
         return self._p, self._g
+
+    def interface_slip_increment(self) -> np.ndarray:
+        """Slip (mm) of the paired owned slaves over the increment, for the output.
+
+        The path of the point under the slave over the master ply: the slave's projection on
+        its master triangle moves from xi_0 (start of the increment) to xi (now), i.e. by
+        |sum_j (xi_j - xi_0j) x_j| on the master's current surface. Not |dx_s - dx_m| (the
+        increment the friction law works on): the mid-surfaces are h = (t_s + t_m)/2 apart, and
+        where the stack turns by dtheta their offset h n turns with it, which moves x_s
+        against x_m by h dtheta without any sliding (0.5 mm on a dome wall turned by 1 rad).
+        """
+        xs, P, P0 = self._geometry
+        sl = self.slaves[self.pairs >= 0]
+        n0 = np.cross(P0[:, 1] - P0[:, 0], P0[:, 2] - P0[:, 0])
+        n0 /= np.linalg.norm(n0, axis=1)[:, None]
+        xi0 = np.clip(_barycentric_in_plane(self._x_start[self.global_nodes[sl]], P0, n0), -0.5, 1.5)
+        xi0 /= xi0.sum(axis=1)[:, None]  # as in _project
+        step = np.einsum("ni,nij->nj", self.xi - xi0, P)
+        return np.where(self.active.x.array[sl] > 0, np.linalg.norm(step, axis=1), 0.0)
 
 
 def _closest_points(p, tris):

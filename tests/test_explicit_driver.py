@@ -1,7 +1,6 @@
 """The explicit driver: energy conservation, stable step, contact at rest, agreement with the
 implicit reference, 1 vs 2 ranks, and resume after a kill."""
 
-import json
 import math
 import os
 import signal
@@ -21,7 +20,7 @@ from drape_fenicsx.laminate import Laminate, Layer, stack_mesh
 from drape_fenicsx.materials import FibreTension, OrthotropicBending, ShearLaw, WovenFabric
 from drape_fenicsx.meshes.fibre_aligned import rectangle_outline
 from drape_fenicsx.model import FormingModel
-from drape_fenicsx.runner import build_simulation
+from drape_fenicsx.case.build import build_simulation
 from drape_fenicsx.tools import Plane, Tool
 
 
@@ -123,14 +122,11 @@ def test_dropped_ply_comes_to_rest_at_the_penalty_penetration():
 
 
 def _hemisphere(element_mm, scheme, tmp, ms=2000.0):
-    case, materials = load_case(REPO / "demos" / "hemisphere.toml")
-    solver = case.solver.model_copy(update={
-        "scheme": scheme, "friction_regularisation_mm_s": 0.1,
-        "explicit": case.solver.explicit.model_copy(update={"mass_scaling": ms, "output_rows": 40})})
-    case = case.model_copy(update={
-        "mesh": case.mesh.model_copy(update={"element_size_mm": element_mm}), "solver": solver,
-        "output": case.output.model_copy(update={"directory": str(tmp), "png": False, "vtx": False})})
-    sim = build_simulation(case, materials, MPI.COMM_WORLD, progress=False)
+    case = load_case(REPO / "demos" / "hemisphere.toml").updated({
+        "mesh.element_size_mm": element_mm, "solver.scheme": scheme,
+        "solver.friction_regularisation_mm_s": 0.1, "solver.explicit.mass_scaling": ms,
+        "solver.explicit.output_rows": 40, "output.directory": str(tmp), "output.png": False, "output.vtx": False})
+    sim = build_simulation(case, MPI.COMM_WORLD, progress=False)
     return sim, sim.run()
 
 
@@ -143,13 +139,11 @@ def test_explicit_agrees_with_the_implicit_hemisphere(tmp_path):
     assert exp["scheme"] == "explicit"
     assert abs(exp["max_shear_angle_deg"] - imp["max_shear_angle_deg"]) < 2.0
     assert abs(exp["draw_in_max_mm"] - imp["draw_in_max_mm"]) < 1.5
-    hist = json.loads((tmp_path / "imp" / "summary.json").read_text())
     strokes, forces = zip(*[(r["stroke_mm"], r["punch_force_N"]) for r in sim_history(tmp_path / "imp")])
     half_imp = np.interp(0.5 * strokes[-1], strokes, forces)
     assert exp["explicit"]["punch_force_at_half_stroke_N"] == pytest.approx(half_imp, rel=0.10)
     assert abs(exp["explicit"]["energy"]["balance_error"]) < 0.01
     assert exp["explicit"]["equilibrium_check"]["converged"]
-    assert hist["scheme"] if "scheme" in hist else True
 
 
 def sim_history(directory):

@@ -1,4 +1,4 @@
-"""Processes of issue 5: segmented stamps, diaphragm / vacuum forming, wrinkle control.
+"""Forming processes: segmented stamps, diaphragm / vacuum forming, wrinkle control.
 
 Analytic checks first (nodal springs and forces against their closed forms and the
 membrane reaction, frame rotation exact at the edge, vacuum resultant = p x frame area,
@@ -193,7 +193,7 @@ def test_three_stamp_sequence_forms_a_ply_into_a_groove():
 
 def test_small_diaphragm_run_conforms_the_ply_to_the_tool():
     """A UD ply stuck (tack) under a neo-Hookean diaphragm pre-stretched 5 % in an 80 x 80 mm
-    frame tilted 4 deg: the frame turns down onto the table (0.5 s), then the seed 001 Fig. 7
+    frame tilted 4 deg: the frame turns down onto the table (0.5 s), then the membrane-preforming report Fig. 7
     vacuum ramp (scaled to 0.01 MPa) presses membrane and ply onto a spherical mould (R 60)."""
     from drape_fenicsx.laminate import Layer
     from drape_fenicsx.materials_rubber import NeoHookeanMembrane
@@ -227,37 +227,31 @@ def test_small_diaphragm_run_conforms_the_ply_to_the_tool():
 
 
 def _stamp_case(layers=None):
-    import tomllib
+    from conftest import demo_case
 
-    from conftest import REPO
-
-    data = tomllib.loads((REPO / "demos" / "hemisphere.toml").read_text())
-    data["tools"] = [
-        {"name": "die", "shape": {"type": "plane", "point_mm": [0, 0, -0.6], "normal": [0, 0, 1]}},
-        {"name": "S1", "shape": {"type": "box", "center_mm": [0, 0, 5], "half_extents_mm": [10, 10, 2]},
-         "motion": {"control": "displacement", "direction": [0.3, 0.0, -1.0], "start_s": 0.4,
-                    "travel_table": {"x": [0.0, 0.2, 0.5], "y": [0.0, 1.0, 3.0]}}},
-    ]
+    die = {"name": "die", "shape": {"type": "plane", "point_mm": [0, 0, -0.6], "normal": [0, 0, 1]}}
     if layers is not None:
-        data["tools"][0]["layers"] = layers
-    data["process"]["stroke_tool"] = "S1"
-    data["process"]["stroke_mm"] = 3.0
-    return data
+        die["layers"] = layers
+    return demo_case({"tools": [die, {"name": "S1", "shape": {"type": "box", "center_mm": [0, 0, 5],
+                                                               "half_extents_mm": [10, 10, 2]},
+                                      "motion": {"control": "displacement", "direction": [0.3, 0.0, -1.0],
+                                                 "start_s": 0.4,
+                                                 "travel_table": {"x": [0.0, 0.2, 0.5], "y": [0.0, 1.0, 3.0]}}}],
+                      "process.stroke_tool": "S1", "process.stroke_mm": 3.0})
 
 
 def test_case_file_stamp_keys_delay_hold_slant_and_layers():
-    from drape_fenicsx.case import parse_case
+    from drape_fenicsx.case.build import build_tools, stroke_end_time
     from drape_fenicsx.errors import CaseError
-    from drape_fenicsx.runner import build_tools, stroke_end_time
 
-    case, _ = parse_case(_stamp_case(layers=[0]), "stamps.toml")
+    case = _stamp_case(layers=[0])
     die, s1 = build_tools(case)
     assert die.layers == (0,)
     assert [s1.travel_at(t) for t in (0.0, 0.4, 0.5, 0.9, 5.0)] == pytest.approx([0.0, 0.0, 0.5, 3.0, 3.0])
     assert np.allclose(s1.direction, np.array([0.3, 0.0, -1.0]) / math.hypot(0.3, 1.0))
     assert stroke_end_time(case) == pytest.approx(0.9)
     with pytest.raises(CaseError) as err:
-        parse_case(_stamp_case(layers=[3]), "stamps.toml")
+        _stamp_case(layers=[3])
     assert "tools[0].layers" in str(err.value) and "0..0" in str(err.value)
 
 
@@ -307,7 +301,7 @@ def test_sweep_on_two_ranks_runs_side_by_side_and_matches_serial_and_two_rank_ru
 
 
 def test_corner_blank_holders_press_each_corner_with_its_normal_force():
-    """Four force-controlled corner pads (seed 001 Fig. 27) on a ply on the die: each pad's
+    """Four force-controlled corner pads (the membrane-preforming report Fig. 27) on a ply on the die: each pad's
     contact force is its target (1 %), and the die carries their sum."""
     from drape_fenicsx.tools import Plane, Tool
 
@@ -329,14 +323,13 @@ def test_corner_blank_holders_press_each_corner_with_its_normal_force():
     assert -model.tool_terms[0].press_force() == pytest.approx(100.0, rel=1e-4)
 
 
-def test_segmented_stamps_demo_case_parses_with_the_seed004_sequence():
+def test_segmented_stamps_demo_case_parses_with_the_ncf_paper_sequence():
     """demos/segmented_stamps.toml: holders first, then the middle segment, then the slanted ones."""
-    from conftest import REPO
-    from drape_fenicsx.case import load_case
+    from conftest import demo_case
+    from drape_fenicsx.case.build import build_tools, stroke_end_time
     from drape_fenicsx.processes.stamps import start_order, start_time
-    from drape_fenicsx.runner import build_tools, stroke_end_time
 
-    case, _ = load_case(REPO / "demos" / "segmented_stamps.toml")
+    case = demo_case(name="segmented_stamps")
     tools = build_tools(case)
     order = start_order(tools)
     assert order[:2] == ["S1", "S2"] and order[2] == "S3" and set(order[3:5]) == {"S4", "S5"}

@@ -1,4 +1,9 @@
-"""Build an explicit run (``ExplicitSimulation``) from a validated case."""
+"""The explicit run of a validated case (``[solver] scheme = "explicit"``).
+
+Called by ``drape_fenicsx.case.build.build_simulation``; blank, tools, stages and outputs are
+built by the same steps as the implicit run, only the model options, the driver and the clock
+differ.
+"""
 
 from __future__ import annotations
 
@@ -19,31 +24,39 @@ def explicit_settings(case) -> ExplicitSettings:
                             screening_margin_mm=e.screening_margin_mm, stable_step_every=e.stable_step_every)
 
 
-def build_explicit_simulation(case, materials, comm=MPI.COMM_WORLD, case_file=None, output_dir=None,
-                              progress=True, resume=False):
-    from drape_fenicsx.case_interfaces import apply_temperature, build_interface
-    from drape_fenicsx.checkpoint import case_digest
-    from drape_fenicsx.model import FormingModel
-    from drape_fenicsx.runner import (build_blank, build_tools, explicit_friction_rate, model_options,
-                                      stage_activations, stroke_end_time)
+def explicit_friction_rate(case) -> float:
+    """The slip-rate friction regularisation (mm/s) of an explicit run: the case's, or the fixed
+    width per increment over the initial increment (the rate it stood for)."""
+    s = case.solver
+    if s.friction_regularisation_mm_s is not None:
+        return s.friction_regularisation_mm_s
+    return s.friction_regularisation_mm / s.initial_increment_s
 
-    ply = build_blank(case, materials, comm)
-    apply_temperature(ply, case.temperature, case_file)
+
+def build_explicit_simulation(case, comm=MPI.COMM_WORLD, *, output_dir=None, write=True, progress=True,
+                              resume=False, per_ply=True, blank=None, tools=None, materials=None, extras=()):
+    from drape_fenicsx.case.build import build_blank, build_model, stage_activations, stroke_end_time
+    from drape_fenicsx.checkpoint import case_digest
+
+    if blank is None:
+        blank = build_blank(case, comm, materials)
+    # the driver integrates inertia itself (lumped mass) and needs no Newton predictor; friction
+    # is regularised in slip rate, so that it does not depend on the (tiny) explicit step
+    model = build_model(case, blank, tools, extras, mass_scaling=0.0, predictor=False,
+                        friction_regularisation_rate=explicit_friction_rate(case))
     s, e = case.solver, case.solver.explicit
-    opts = model_options(s)
-    opts.update(mass_scaling=0.0, friction_regularisation_rate=explicit_friction_rate(s), predictor=False)
-    model = FormingModel(ply, build_tools(case), gravity=case.process.gravity_mm_s2 if case.process.gravity else None,
-                         ply_ply_friction=case.interfaces.ply_ply_friction,
-                         ply_ply_law=build_interface(case.interfaces.ply_ply), **opts)
     driver = ExplicitDriver(model, explicit_settings(case))
     t_end = case.process.end_time_s or stroke_end_time(case)
     clock = ExplicitClock(t_end, e.output_rows)
     eq = ImplicitEquilibrium(model, s.petsc_options, dt=e.equilibrium_increment_s,
                              relaxed_residual=s.relaxed_residual_N)
-    out = output_dir or case.output.directory or str(Path("results") / case.name)
+    out = None
+    if write:
+        out = output_dir or case.output.directory or str(Path("results") / case.name)
     return ExplicitSimulation(model, driver, clock, equilibrium=eq, initial_equilibrium=e.initial_equilibrium,
                               final_equilibrium=e.equilibrium_check, output_dir=out,
                               stroke_tool=case.process.stroke_tool, progress=progress, output_every=case.output.every,
-                              png=case.output.png, vtx=case.output.vtx, case_file=case_file, title=case.name,
-                              activations=stage_activations(case), checkpoint_every=case.output.checkpoint_every,
-                              resume=resume, case_digest=case_digest(case))
+                              png=case.output.png, vtx=case.output.vtx, case_file=case.file, title=case.name,
+                              activations=stage_activations(case), per_ply=per_ply,
+                              checkpoint_every=case.output.checkpoint_every, resume=resume,
+                              case_digest=case_digest(case))
