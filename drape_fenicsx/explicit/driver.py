@@ -108,6 +108,7 @@ class ExplicitDriver:
         # work done on the blank by each group of forces, by the tool presses, at prescribed DOFs (N mm, this rank)
         self.work = {k: 0.0 for k in (*ExplicitForces.GROUPS, "press", "bc", "contact_damping")}
         self.kinetic_local = 0.0
+        self.internal_energy_start = 0.0  # (set by start(); restored on resume)
         self.timings = {"forces": 0.0, "force_control": 0.0, "step": 0.0}
         # what the implicit summary reads from its solver
         self.total_iterations = 0
