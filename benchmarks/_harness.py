@@ -24,8 +24,10 @@ import drape_fenicsx
 from mpi4py import MPI
 from drape_fenicsx.case import load_case
 from drape_fenicsx.case.build import build_simulation
+extra = json.loads(sys.argv[4]) if len(sys.argv) > 4 else {}
 case = load_case(sys.argv[1]).updated({"mesh.element_size_mm": float(sys.argv[2]),
-                                       "output": {"directory": sys.argv[3], "png": False, "vtx": False}})
+                                       "output": {"directory": sys.argv[3], "png": False, "vtx": False},
+                                       **extra.get("changes", {})})
 # per_ply=False: the per-ply report and export are post-processing, not solver cost
 sim = build_simulation(case, MPI.COMM_WORLD, progress=False, per_ply=False)
 from drape_fenicsx.errors import ConvergenceError
@@ -36,6 +38,17 @@ try:
 except ConvergenceError:  # report how far it got instead of nothing
     s = sim.summary(time.perf_counter() - t1)
     s["status"] = "STOPPED"
+if extra.get("lines"):  # shear along lines of the flat blank (postprocess/lines.py)
+    from drape_fenicsx.postprocess.lines import shear_along_lines
+    prof = shear_along_lines(sim.model, extra["lines"])
+    if prof is not None:
+        s["shear_lines"] = {k: {n: [None if v != v else float(v) for v in arr] for n, arr in p.items()}
+                            for k, p in prof.items()}
+key = f"{sim.stroke_tool}_force_N" if sim.stroke_tool else None
+if key and sim.history:  # the stroke tool's force at half the final stroke, from the history
+    import numpy as np
+    st = np.array([r["stroke_mm"] for r in sim.history])
+    s["stroke_force_at_half_stroke_N"] = float(np.interp(0.5 * st[-1], st, [r[key] for r in sim.history]))
 s["total_wall_s"] = time.perf_counter() - t0
 if MPI.COMM_WORLD.rank == 0:
     print("RESULT " + json.dumps(s, default=str))
@@ -45,13 +58,18 @@ HEADER = (f"{'h [mm]':>7} {'ranks':>5} {'DOFs':>7} {'incr':>5} {'cut':>4} {'Newt
           f"{'resid [s]':>9} {'Jac [s]':>8} {'lin.solve [s]':>13} {'run [s]':>8} {'total [s]':>9} {'max shear':>9} {'stroke [mm]':>11} status")
 
 
-def run_case(np_: int, size: float, case, timeout_s: float = 7200.0) -> dict:
-    """Run ``case`` with element size ``size`` (mm) on ``np_`` ranks; return its summary."""
+def run_case(np_: int, size: float, case, timeout_s: float = 7200.0, changes: dict | None = None,
+             lines: dict | None = None) -> dict:
+    """Run ``case`` with element size ``size`` (mm) on ``np_`` ranks; return its summary.
+
+    changes: further case overrides (dotted keys); lines: {name: (start, end)} in the flat blank
+    (mm) along which the summary gets the shear angle per ply (``shear_lines``)."""
     mpirun = Path(sys.executable).with_name("mpirun")
     with tempfile.TemporaryDirectory() as tmp:
         worker = Path(tmp) / "worker.py"
         worker.write_text(WORKER)
-        cmd = [str(mpirun), "-n", str(np_), sys.executable, str(worker), str(case), str(size), tmp]
+        cmd = [str(mpirun), "-n", str(np_), sys.executable, str(worker), str(case), str(size), tmp,
+               json.dumps({"changes": changes or {}, "lines": lines or {}})]
         env = dict(os.environ, OMP_NUM_THREADS="1")
         res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout_s)
         line = next((ln for ln in res.stdout.splitlines() if ln.startswith("RESULT ")), None)

@@ -135,11 +135,24 @@ class Simulation:
         # writes its report leaves only .finishing/, never a report that looks finished
         stage = self.writer.staging()
         rows = pp.ply_summary(self.model)  # once: the report's table and the run summary
-        pp.write_report(self.model, stage, history=self.history, title=self.title, rows=rows)
+        pp.write_report(self.model, stage, history=self.history, title=self.title, rows=rows,
+                        trust=None if summary is None else self.trust_checks(summary))
         pp.export_structural(self.model, stage / "structural")
         self.writer.publish(stage)
         if summary is not None:
             summary["plies"] = rows
+
+    def trust_checks(self, summary: dict) -> list[str]:
+        """Lines for the report's "Trust checks" section, from the run summary."""
+        lines = [f"implicit (Newton) increments: {summary.get('increments')}, Newton iterations "
+                 f"{summary.get('newton_iterations')}, relaxed increments {summary.get('relaxed_increments')}"]
+        pen = summary.get("max_penetration_over_thickness")
+        if pen is not None:
+            lines.append(f"largest tool penetration / ply thickness: {pen:.3g}")
+        ratio = summary.get("inertia_to_punch_force_ratio")
+        if ratio is not None:
+            lines.append(f"inertia force / punch force (mass scaling): {ratio:.3g}")
+        return lines
 
     def state(self):
         """Counters, history rows and active stages of the run (for checkpoints)."""

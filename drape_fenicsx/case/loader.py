@@ -8,15 +8,45 @@ laws, temperature): every type a case can name is known, whoever wrote the file.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from drape_fenicsx.case.base import read_toml, validate
 from drape_fenicsx.case.schema import Case
 from drape_fenicsx.errors import CaseError
 
 
 def load_case(path) -> Case:
-    """Read and validate a case file."""
+    """Read and validate a case file (with the file it ``extends``, if any)."""
     file, data = read_toml(path)
-    return parse_case(data, file)
+    return parse_case(extended(data, file), file)
+
+
+def extended(data: dict, file: str, _seen=()) -> dict:
+    """A case table with ``extends = "base.toml"`` on top of its base (path relative to the file):
+    tables are merged key by key, everything else (values, arrays, arrays of tables such as
+    ``[[plies]]`` or ``[[tools]]``) replaces the base's. A variant of a case (another layup,
+    the other solver scheme) is then a few lines. Paths inside the base are read relative to the
+    extending file, as if its tables were written there."""
+    if "extends" not in data:
+        return data
+    data = dict(data)
+    base = data.pop("extends")
+    if not isinstance(base, str):
+        raise CaseError(file, "extends", f"{base!r} is not a file name", "a TOML file name, relative to this file")
+    path = (Path(file).parent / base).resolve()
+    if str(path) in _seen:
+        raise CaseError(file, "extends", f"{base!r} extends itself (through {len(_seen)} files)", "no cycles")
+    if not path.is_file():
+        raise CaseError(file, "extends", f"{base!r} not found (looked for {path})", "an existing TOML case file")
+    base_file, base_data = read_toml(path)
+    return _merged(extended(base_data, base_file, (*_seen, str(Path(file).resolve()))), data)
+
+
+def _merged(base: dict, top: dict) -> dict:
+    out = dict(base)
+    for k, v in top.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
 
 def parse_case(data: dict, file: str | None = None) -> Case:

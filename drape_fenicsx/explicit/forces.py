@@ -177,9 +177,13 @@ class ExplicitForces:
 
     # ------------------------------------------------------------------ energies
     def start_step(self, t_new: float, dt: float):
-        """Loads of the terms assembled from UFL (pressures, add-ons) at the time t_new."""
+        """Loads of the terms assembled from UFL (pressures, add-ons) at the time t_new; a
+        rate-dependent bending law (bending viscosity) gets the curvature of the last step."""
         for term in self.hooked:
             term.start_increment(t_new, dt)
+        b = self.bending
+        if b is not None and not getattr(b.law, "is_linear", True) and dt > 0:
+            b.kappa_prev, b.dt = b.kappa.copy(), dt
 
     def internal_energy(self) -> float:
         """Stored elastic energy of membrane and bending (N mm, global; collective)."""

@@ -171,7 +171,7 @@ class ExplicitSimulation(Simulation):
                     self.write_checkpoint(wall0)
                 snapshot = d.snapshot()
                 if bar is not None:
-                    bar.update(c.interval)
+                    bar.update(min(c.interval, c.t_end - bar.n))
                     bar.set_postfix_str(f"stroke {row['stroke_mm']:.1f} mm, {d.steps} steps, dt {d.dt_stable:.2g} s")
         except ConvergenceError as err:
             if bar is not None:
@@ -218,6 +218,27 @@ class ExplicitSimulation(Simulation):
         self._time_in_row = 0.0
 
     # ------------------------------------------------------------------ summary
+    def trust_checks(self, summary: dict) -> list[str]:
+        e = summary["explicit"]
+        en = e["energy"]
+        lines = [f"explicit central differences: {e['steps']} steps, mass scaling x{e['mass_scaling']:g}, "
+                 f"stable step {_fmt(e['stable_time_step_s']['min'])} .. {_fmt(e['stable_time_step_s']['first'])} s",
+                 f"kinetic / internal energy, largest over the stroke: {_fmt(e['kinetic_to_internal_max'])}"
+                 + (" (ABOVE the 5 % limit of a quasi-static run)" if e["kinetic_to_internal_warning"] else
+                    " (below the 5 % limit)"),
+                 f"work balance, external = internal + kinetic + dissipated: relative error "
+                 f"{_fmt(en.get('balance_error'))} (limit 2 %)",
+                 f"largest tool penetration / ply thickness: {_fmt(summary.get('max_penetration_over_thickness'))}",
+                 f"tool forces: {e['force_filter']}; punch force at half stroke "
+                 f"{_fmt(e['punch_force_at_half_stroke_N'], '.4g')} N"]
+        eq = e.get("equilibrium_check")
+        if eq:
+            lines.append(f"implicit equilibrium check at the final state: converged {eq.get('converged')}, residual "
+                         f"{_fmt(eq.get('residual_before_N'))} -> {_fmt(eq.get('residual_after_N'))} N, max shear "
+                         f"{_fmt(eq.get('max_shear_change_deg'), '+.3g')} deg, max draw-in "
+                         f"{_fmt(eq.get('draw_in_max_change_mm'), '+.3g')} mm (the result is that state)")
+        return lines
+
     def summary(self, wall: float) -> dict:
         s = super().summary(wall)
         d = self.driver
@@ -255,6 +276,10 @@ class ExplicitSimulation(Simulation):
         s["equilibrium_residual_N"] = (None if self.equilibrium_report is None
                                        else self.equilibrium_report.get("residual_after_N"))
         return s
+
+
+def _fmt(v, spec=".3g"):
+    return "n/a" if v is None else format(v, spec)
 
 
 def _sum_op():

@@ -204,10 +204,12 @@ DEFINITIONS = [
 def write_report(model, directory, history=None, *, title: str = "drape_fenicsx forming report",
                  gap_threshold: float = 0.25, compression_threshold: float = -0.10, vf0: float = 0.6,
                  vf_max: float = VF_MAX, law: str = "compaction", wrinkling_options=None,
-                 corner_angle_deg: float = 20.0, pngs: bool = True, rows: list[dict] | None = None) -> dict:
+                 corner_angle_deg: float = 20.0, pngs: bool = True, rows: list[dict] | None = None,
+                 trust: list[str] | None = None) -> dict:
     """Write the one-page report (module docstring); returns the file paths (every rank).
 
-    ``rows``: the ``ply_summary`` of the model with these options, if the caller has it already.
+    ``rows``: the ``ply_summary`` of the model with these options, if the caller has it already;
+    ``trust``: lines of the run's trust checks (solver statistics, energy ratios, equilibrium).
     """
     directory = Path(directory)
     lv = layers_of(model)
@@ -244,6 +246,8 @@ def write_report(model, directory, history=None, *, title: str = "drape_fenicsx 
                     ("shear", "Shear angle"), ("transverse", "Transverse strain"),
                     ("flags", "Gaps and compression"), ("thickness", "Thickness"), ("slip", "Inter-ply slip")]
         md = [f"# {title}", ""] + [f"- {f}" for f in facts]
+        if trust:
+            md += ["", "## Trust checks", ""] + [f"- {t}" for t in trust]
         md += ["", "## Summary per ply", "", summary_table(rows), ""]
         for key, heading in sections:
             if key in figures:
