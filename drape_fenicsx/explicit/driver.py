@@ -25,7 +25,6 @@ stored elastic energy (membrane + bending, evaluated from the energy functionals
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 

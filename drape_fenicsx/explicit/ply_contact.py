@@ -119,7 +119,6 @@ class ExplicitPlyContact:
     def add_residual(self, R: np.ndarray, u_local: np.ndarray):
         """R (owned rows) += contact residual at displacement u_local; the previous step's
         positions give the master increment."""
-        pc = self.pc
         if self._pair_now:
             self._pair(self._u_prev_local)
         x = self.X + u_local

@@ -23,7 +23,6 @@ state of the last output row, halves the time-step safety factor and goes on; af
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
@@ -112,94 +111,77 @@ class ExplicitSimulation(Simulation):
         self._steps_in_row, self._time_in_row = rs["steps"], rs["time"]
 
     # ------------------------------------------------------------------ run
-    def run(self) -> dict:
-        wall0 = time.perf_counter()
-        m, c, d = self.model, self.control, self.driver
-        try:
-            if self.resume:
-                self.resume_from_checkpoint()
-            else:
-                self.check_initial_state()
-                if self.initial_equilibrium:  # settle under gravity and the holders, at rest
-                    self.initial_report = self.equilibrium.solve_at_rest(d.time)
-                d.start()
-        except Exception as err:
-            if self.writer is not None:
-                self.writer.fail(str(err), m.time)
-            raise
-        bar = None
-        if self.progress:
-            from tqdm import tqdm
-            bar = tqdm(total=c.t_end, initial=m.time, unit="s", desc=self.title,
-                       bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} s [{elapsed}<{remaining}] {postfix}")
-        self._activate(d.time)
-        if not self.resume:
-            self.write_fields()
-        snapshot = d.snapshot()
-        try:
-            while not c.done(d.time):
-                t_row = c.next_row_time(d.time)
-                while d.time < t_row * (1 - 1e-13):
-                    t_stage = next((a for a, _ in self.activations if a > d.time + 1e-12), None)
-                    t_stop = t_row if t_stage is None else min(t_row, t_stage)
-                    dt = min(d.dt_stable, t_stop - d.time)
-                    if t_stop - d.time - dt < 1e-9 * dt:
-                        dt = t_stop - d.time
-                    d.step(dt)
-                    for k, tc in enumerate(d.forces.tools):
-                        self._force_sums[k] += float(np.dot(tc.force_local, tc.direction)) * dt
-                    self._steps_in_row += 1
-                    self._time_in_row += dt
-                    if d.steps % 50 == 0 and not d.finite():
-                        self._cut_back(snapshot)
-                        t_row = c.next_row_time(d.time)
-                        continue
-                    self._activate(d.time)
-                if not d.finite():
-                    self._cut_back(snapshot)
-                    continue
-                m.time = d.time
-                self.increments += 1
-                row = self.record(0, d.dt_prev)
-                for observer in self.on_accept:
-                    observer(self)
-                if self.increments % self.output_every == 0 or c.done(d.time):
-                    self.write_fields()
-                if (self.checkpoint_every and self.writer is not None and not c.done(d.time)
-                        and self.increments % self.checkpoint_every == 0):
-                    d.refresh()  # re-pair and re-screen here, as a resumed run does
-                    self.write_checkpoint(wall0)
-                snapshot = d.snapshot()
-                if bar is not None:
-                    bar.update(min(c.interval, c.t_end - bar.n))
-                    bar.set_postfix_str(f"stroke {row['stroke_mm']:.1f} mm, {d.steps} steps, dt {d.dt_stable:.2g} s")
-        except ConvergenceError as err:
-            if bar is not None:
-                bar.close()
-            if self.writer is not None:
-                self.write_fields()
-                self.finish_outputs()
-                self.writer.fail(str(err), d.time, increments=self.increments)
-            raise
-        except BaseException as err:  # not collective: the other ranks may not have raised
-            if bar is not None:
-                bar.close()
-            if self.writer is not None:
-                self.writer.fail(f"{type(err).__name__}: {err}", d.time, collective=False, increments=self.increments)
-            raise
-        if bar is not None:
-            bar.close()
+    def start(self):
+        self.check_initial_state()
+        if self.initial_equilibrium:  # settle under gravity and the holders, at rest
+            self.initial_report = self.equilibrium.solve_at_rest(self.driver.time)
+        self.driver.start()
+
+    def current_time(self) -> float:
+        return self.driver.time
+
+    def end_of_stroke(self):
         if self.final_equilibrium:
             self.equilibrium_report = self.equilibrium.final_check(self)
             self.write_fields()
-        summary = self.summary(self._wall_before + time.perf_counter() - wall0)
-        summary["wall_time_this_process_s"] = time.perf_counter() - wall0
-        if self.writer is not None:
-            if self.png:
-                self.write_png()
-            self.finish_outputs(summary)
-            self.writer.finish(summary)
-        return summary
+
+    def write_checkpoint(self, wall0):
+        self.driver.refresh()  # re-pair and re-screen here, as a resumed run does
+        return super().write_checkpoint(wall0)
+
+    def _loop(self, wall0, bar):
+        """Explicit steps at the stable step, grouped into output rows (the increments)."""
+        m, c, d = self.model, self.control, self.driver
+        if not self.resume:
+            self.write_fields()
+        snapshot = d.snapshot()
+        while not c.done(d.time):
+            sig = self.stop_requested()  # a row boundary: the ranks agree on a signal
+            if sig:
+                self.interrupt(sig, wall0)
+            t_row = c.next_row_time(d.time)
+            while d.time < t_row * (1 - 1e-13):
+                t_stage = next((a for a, _ in self.activations if a > d.time + 1e-12), None)
+                t_stop = t_row if t_stage is None else min(t_row, t_stage)
+                dt = min(d.dt_stable, t_stop - d.time)
+                if t_stop - d.time - dt < 1e-9 * dt:
+                    dt = t_stop - d.time
+                d.step(dt)
+                for k, tc in enumerate(d.forces.tools):
+                    self._force_sums[k] += float(np.dot(tc.force_local, tc.direction)) * dt
+                self._steps_in_row += 1
+                self._time_in_row += dt
+                if d.steps % 50 == 0 and not d.finite():
+                    self._cut_back(snapshot)
+                    t_row = c.next_row_time(d.time)
+                    continue
+                self._activate(d.time)
+            if not d.finite():
+                self._cut_back(snapshot)
+                continue
+            m.time = d.time
+            self.increments += 1
+            row = self.record(0, d.dt_prev)
+            for observer in self.on_accept:
+                observer(self)
+            if self.increments % self.output_every == 0 or c.done(d.time):
+                self.write_fields()
+            if (self.checkpoint_every and self.writer is not None and not c.done(d.time)
+                    and self.increments % self.checkpoint_every == 0):
+                self.write_checkpoint(wall0)
+            snapshot = d.snapshot()
+            if bar is not None:
+                bar.update(min(c.interval, c.t_end - bar.n))
+                bar.set_postfix_str(f"stroke {row['stroke_mm']:.1f} mm, {d.steps} steps, dt {d.dt_stable:.2g} s")
+            elif self._plain_log:
+                print(self.log_line(row), flush=True)
+
+    def log_line(self, row) -> str:
+        forces = ", ".join(f"{k[:-8]} {row[k]:.4g} N" for k in row if k.endswith("_force_N"))
+        return (f"row {self.increments}: t = {row['time_s']:.5g} s, stroke {row['stroke_mm']:.2f} mm, "
+                f"{self.driver.steps} steps (dt {row['dt_s']:.3g} s), max shear {row['max_shear_angle_deg']:.1f} deg"
+                + (f", {forces}" if forces else "") + f", KE/IE {_ratio(row):.3g}"
+                + (f", {self.control.total_cutbacks} cut-backs" if self.control.total_cutbacks else ""))
 
     def _cut_back(self, snapshot):
         """An instability: back to the last row's state with half the safety factor."""
@@ -276,6 +258,11 @@ class ExplicitSimulation(Simulation):
         s["equilibrium_residual_N"] = (None if self.equilibrium_report is None
                                        else self.equilibrium_report.get("residual_after_N"))
         return s
+
+
+def _ratio(row) -> float:
+    ie = row["internal_energy_Nmm"]
+    return row["kinetic_energy_Nmm"] / ie if ie > 0 else float("nan")
 
 
 def _fmt(v, spec=".3g"):
