@@ -39,9 +39,10 @@ test-mpi: $(STAMP)
 benchmark: $(STAMP)
 	$(PY) benchmarks/hemisphere.py
 
-# The set that finishes today (~20 min); DD_BENCH_ARGS= runs the issue-3 benchmark itself
-# (5 mm, 1 vs 2 ranks, 12.5-5 mm series), which does not finish in reasonable time yet.
-DD_BENCH_ARGS ?= --reference 20 --sizes 25 20 15 10
+# The double-dome benchmark on 2 ranks: 5 mm [0/90/0] and [45/90/45] explicit, the 10 mm implicit
+# reference, the explicit 20/10/7.5/5 mm series (benchmarks/double_dome.py; about an hour).
+# DD_BENCH_ARGS="--only 1" runs the 5 mm [0/90/0] explicit run alone.
+DD_BENCH_ARGS ?=
 benchmark-double-dome: $(STAMP)
 	$(PY) benchmarks/double_dome.py $(DD_BENCH_ARGS)
 

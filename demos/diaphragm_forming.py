@@ -70,7 +70,7 @@ from drape_fenicsx.tools import Plane, Sphere, Tool, Torus
 
 comm = MPI.COMM_WORLD
 H = float(sys.argv[1]) if len(sys.argv) > 1 else (10.0 if os.environ.get("DRAPE_DEMO_QUICK") == "1" else 8.0)  # mm
-out = Path("results") / "diaphragm_forming"
+out = Path("results").resolve() / "diaphragm_forming"
 T_PLY, T_MEM, P_MAX = 0.25, 1.0, 0.01
 TILT = 4.0  # deg, frame angle at the start
 RUBBER = ogden_preset("meunier_silicone", T_MEM)  # the silicone of the membrane-preforming report, Table 1

@@ -53,7 +53,7 @@ from drape_fenicsx.errors import ConvergenceError
 from drape_fenicsx.tooling import DoubleDomeGeometry
 
 comm = MPI.COMM_WORLD
-out = Path("results") / "double_dome_demo"
+out = Path("results").resolve() / "double_dome_demo"
 case = load_case(Path(__file__).resolve().parent / "double_dome.toml")
 changes = {"output.directory": str(out)}
 if os.environ.get("DRAPE_DEMO_QUICK") == "1":  # reduced size: coarse mesh, part of the stroke
@@ -118,4 +118,4 @@ if comm.rank == 0:
                                for k, v in row.items() if not isinstance(v, (dict, list))))
     print(f"{summary['increments']} increments, {summary['newton_iterations']} Newton iterations, "
           f"{summary['wall_time_s']:.1f} s on {comm.size} rank(s)")
-    print(f"results in {out.resolve()}")
+    print(f"results in {out}")

@@ -56,7 +56,7 @@ comm = MPI.COMM_WORLD
 here = Path(__file__).resolve().parent
 case_file = Path(sys.argv[2]) if len(sys.argv) > 2 else here / "double_dome.toml"
 case = load_case(case_file)
-out = Path("results") / f"{case.name}_explicit_demo"
+out = Path("results").resolve() / f"{case.name}_explicit_demo"
 changes = {"output.directory": str(out), "solver.scheme": "explicit", "mesh.element_size_mm": 10.0}
 if case.solver.explicit.mass_scaling is None:
     changes["solver.explicit.mass_scaling"] = 1000.0
@@ -107,4 +107,4 @@ if comm.rank == 0:
               f"{eq.get('residual_after_N', float('nan')):.3g} N, max shear change "
               f"{eq.get('max_shear_change_deg', float('nan')):+.3f} deg")
     print(f"{summary['stroke_mm']:.1f} mm stroke in {summary['wall_time_s']:.1f} s on {comm.size} rank(s)")
-    print(f"results in {out.resolve()}")
+    print(f"results in {out}")

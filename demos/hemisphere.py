@@ -53,7 +53,7 @@ from drape_fenicsx.units import STANDARD_GRAVITY_MM_S2
 comm = MPI.COMM_WORLD
 quick = os.environ.get("DRAPE_DEMO_QUICK") == "1"
 element_size = float(sys.argv[1]) if len(sys.argv) > 1 else (20.0 if quick else 5.0)
-out = Path("results") / "hemisphere_demo"
+out = Path("results").resolve() / "hemisphere_demo"
 # -
 
 # ## The blank
@@ -119,4 +119,4 @@ if comm.rank == 0:
           f"peak punch force {summary['peak_tool_forces_N']['punch']:.1f} N")
     print(f"{summary['increments']} increments, {summary['newton_iterations']} Newton iterations, "
           f"{summary['wall_time_s']:.1f} s on {comm.size} rank(s)")
-    print(f"results in {out.resolve()}")
+    print(f"results in {out}")

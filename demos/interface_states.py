@@ -58,7 +58,7 @@ from drape_fenicsx.errors import ConvergenceError
 comm = MPI.COMM_WORLD
 quick = os.environ.get("DRAPE_DEMO_QUICK") == "1"  # reduced size (tests): 20 mm mesh, 15 mm stroke
 h = float(sys.argv[1]) if len(sys.argv) > 1 else (20.0 if quick else 10.0)
-out = Path("results") / "interface_states"
+out = Path("results").resolve() / "interface_states"
 base = load_case(Path(__file__).resolve().parent / "hemisphere.toml")
 ply = base.plies[0]
 base = base.updated({"mesh.element_size_mm": h,

@@ -53,7 +53,7 @@ from drape_fenicsx.processes.wrinkle_control import corner_springs
 comm = MPI.COMM_WORLD
 quick = os.environ.get("DRAPE_DEMO_QUICK") == "1"
 stiffness_values = [float(v) for v in sys.argv[1:]] or ([0.0, 50.0] if quick else [0.0, 5.0, 20.0, 50.0])
-out = Path("results") / "zeta_sweep"
+out = Path("results").resolve() / "zeta_sweep"
 SIZE, H, STROKE, SPEED = 160.0, 16.0 if quick else 8.0, 35.5, 10.0
 CORNER_RADIUS = 24.0  # mm: the nodes a corner spring is attached to
 FORMED = 0.85  # zeta at 85 % of the stroke, as in the membrane-preforming report (sec. 6.2.1)
