@@ -6,7 +6,7 @@ ENV DEBIAN_FRONTEND=noninteractive OMP_NUM_THREADS=1 PYVISTA_OFF_SCREEN=true \
     OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 RUN apt-get update && apt-get install -y --no-install-recommends \
         python3-dolfinx python3-gmsh python3-pyvista python3-scipy python3-matplotlib \
-        python3-tqdm python3-pydantic python3-markdown python3-pip python3-pytest mpi-default-bin \
+        python3-tqdm python3-pydantic python3-markdown python3-numba python3-pip python3-pytest mpi-default-bin \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /work
 COPY . /opt/drape_fenicsx

@@ -349,7 +349,9 @@ def _command(args, comm):
     summary = run_case(load(args.case, args.set), comm, args.output, progress=not args.no_progress,
                        resume=args.resume)
     if comm.rank == 0:
-        print(f"done: {summary['increments']} increments, {summary['newton_iterations']} Newton iterations, "
+        work = (f"{summary['explicit']['steps']} explicit steps" if summary.get("scheme") == "explicit"
+                else f"{summary['newton_iterations']} Newton iterations")
+        print(f"done: {summary['increments']} increments, {work}, "
               f"max shear angle {summary['max_shear_angle_deg']:.1f} deg, wall {summary['wall_time_s']:.1f} s "
               f"of increments ({summary.get('wall_time_total_s', float('nan')):.1f} s in all)")
         print(f"results in {summary['results_directory']}")

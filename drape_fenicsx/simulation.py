@@ -52,8 +52,9 @@ class Simulation:
     and asks ``stop_requested()`` at every increment boundary; when a rank got a signal,
     ``interrupt(signum, wall0)`` writes a checkpoint, marks the folder ``interrupted`` and raises
     ``faults.Interrupted`` on every rank. A subclass with a loop of its own (explicit
-    dynamics) does the same: ``with self.stop_signals():`` around its loop, and at each of its
-    step boundaries ``if (sig := self.stop_requested()): self.interrupt(sig, wall0)``.
+    dynamics) overrides ``_loop`` (and the hooks ``start``, ``current_time``, ``end_of_stroke``,
+    ``log_line``) and asks ``if (sig := self.stop_requested()): self.interrupt(sig, wall0)`` at
+    each of its own boundaries.
     """
 
     def __init__(self, model, solver, control: IncrementControl, output_dir=None, stroke_tool=None,
@@ -153,11 +154,24 @@ class Simulation:
         # writes its report leaves only .finishing/, never a report that looks finished
         stage = self.writer.staging()
         rows = pp.ply_summary(self.model)  # once: the report's table and the run summary
-        pp.write_report(self.model, stage, history=self.history, title=self.title, rows=rows)
+        pp.write_report(self.model, stage, history=self.history, title=self.title, rows=rows,
+                        trust=None if summary is None else self.trust_checks(summary))
         pp.export_structural(self.model, stage / "structural")
         self.writer.publish(stage)
         if summary is not None:
             summary["plies"] = rows
+
+    def trust_checks(self, summary: dict) -> list[str]:
+        """Lines for the report's "Trust checks" section, from the run summary."""
+        lines = [f"implicit (Newton) increments: {summary.get('increments')}, Newton iterations "
+                 f"{summary.get('newton_iterations')}, relaxed increments {summary.get('relaxed_increments')}"]
+        pen = summary.get("max_penetration_over_thickness")
+        if pen is not None:
+            lines.append(f"largest tool penetration / ply thickness: {pen:.3g}")
+        ratio = summary.get("inertia_to_punch_force_ratio")
+        if ratio is not None:
+            lines.append(f"inertia force / punch force (mass scaling): {ratio:.3g}")
+        return lines
 
     def state(self):
         """Counters, history rows and active stages of the run (for checkpoints)."""
@@ -218,12 +232,12 @@ class Simulation:
 
     def run(self) -> dict:
         wall0 = time.perf_counter()
-        m, c = self.model, self.control
+        m = self.model
         try:
             if self.resume:
                 self.resume_from_checkpoint()
             else:
-                self.check_initial_state()
+                self.start()
         except Exception as err:
             if self.writer is not None:
                 self.writer.fail(str(err), m.time)
@@ -232,32 +246,30 @@ class Simulation:
         self._plain_log = self.progress and not sys.stdout.isatty()  # one line per increment
         if self.progress and not self._plain_log:
             from tqdm import tqdm
-            bar = tqdm(total=c.t_end, initial=m.time, unit="s", desc=self.title, bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} s "
-                       "[{elapsed}<{remaining}] {postfix}")
+            bar = tqdm(total=self.control.t_end, initial=m.time, unit="s", desc=self.title,
+                       bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} s [{elapsed}<{remaining}] {postfix}")
         self._activate(m.time)
-        t = m.time
         try:
             with self.stop_signals():
-                self.write_fields()
                 self._loop(wall0, bar)
-            t = m.time
         except (ConvergenceError, faults.Interrupted) as err:
             if bar is not None:
                 bar.close()
             if isinstance(err, ConvergenceError) and self.writer is not None:
-                t = m.time
                 self.write_fields()
                 self.finish_outputs()  # the last converged state is still worth a report
-                self.writer.fail(str(err), t, increments=self.increments)
+                self.writer.fail(str(err), self.current_time(), increments=self.increments)
             raise
         except BaseException as err:  # not collective: the other ranks may not have raised
             if bar is not None:
                 bar.close()
             if self.writer is not None:
-                self.writer.fail(f"{type(err).__name__}: {err}", m.time, collective=False, increments=self.increments)
+                self.writer.fail(f"{type(err).__name__}: {err}", self.current_time(), collective=False,
+                                 increments=self.increments)
             raise
         if bar is not None:
             bar.close()
+        self.end_of_stroke()
         summary = self.summary(self._wall_before + time.perf_counter() - wall0)
         summary["wall_time_this_process_s"] = time.perf_counter() - wall0
         post0 = time.perf_counter()
@@ -270,9 +282,21 @@ class Simulation:
             self.writer.finish(summary)
         return summary
 
+    # hooks of ``run`` that a scheme with a loop of its own (explicit dynamics) overrides
+    def start(self):
+        """Before the first increment of a fresh (not resumed) run."""
+        self.check_initial_state()
+
+    def current_time(self) -> float:
+        return self.model.time
+
+    def end_of_stroke(self):
+        """After the last increment, before the summary and the outputs."""
+
     def _loop(self, wall0, bar):
         """The increments from the current time to the end of the stroke."""
         m, c = self.model, self.control
+        self.write_fields()
         t = m.time
         while not c.done(t):
             sig = self.stop_requested()  # an increment boundary: the ranks agree on a signal

@@ -85,18 +85,20 @@ def stage_activations(case: Case) -> list:
             for k, st in enumerate(case.process.stages)]
 
 
-def build_model(case: Case, blank, tools=None, extras=()):
+def build_model(case: Case, blank, tools=None, extras=(), **options):
     """The ``FormingModel`` of the case on ``blank`` (``tools``: built tools instead of the case's;
-    ``extras``: process add-ons, e.g. corner springs, ``drape_fenicsx.processes``)."""
+    ``extras``: process add-ons, e.g. corner springs, ``drape_fenicsx.processes``; ``options``:
+    keywords of ``FormingModel`` that replace the case's, as the explicit scheme needs)."""
     from drape_fenicsx.model import FormingModel
 
     s = case.solver
-    return FormingModel(blank, build_tools(case) if tools is None else tools, extras=extras,
-                        gravity=case.process.gravity_mm_s2 if case.process.gravity else None,
-                        ply_ply_law=case.interfaces.build(), damping=s.damping_Ns_per_mm3,
-                        friction_regularisation=s.friction_regularisation_mm,
-                        friction_regularisation_rate=s.friction_regularisation_mm_s, penalty_factor=s.penalty_factor,
-                        friction_model=s.friction_model, mass_scaling=s.mass_scaling)
+    kw = dict(gravity=case.process.gravity_mm_s2 if case.process.gravity else None,
+              ply_ply_law=case.interfaces.build(), damping=s.damping_Ns_per_mm3,
+              friction_regularisation=s.friction_regularisation_mm,
+              friction_regularisation_rate=s.friction_regularisation_mm_s, penalty_factor=s.penalty_factor,
+              friction_model=s.friction_model, mass_scaling=s.mass_scaling)
+    kw.update(options)
+    return FormingModel(blank, build_tools(case) if tools is None else tools, extras=extras, **kw)
 
 
 def build_solver(case: Case, model):
@@ -130,6 +132,12 @@ def build_simulation(case: Case, comm=MPI.COMM_WORLD, *, output_dir=None, write:
     from drape_fenicsx.checkpoint import case_digest
     from drape_fenicsx.simulation import Simulation
 
+    if case.solver.scheme == "explicit":
+        from drape_fenicsx.explicit.build import build_explicit_simulation
+
+        return build_explicit_simulation(case, comm, output_dir=output_dir, write=write, progress=progress,
+                                         resume=resume, per_ply=per_ply, blank=blank, tools=tools,
+                                         materials=materials, extras=extras)
     if blank is None:
         blank = build_blank(case, comm, materials)
     model = build_model(case, blank, tools, extras)

@@ -32,6 +32,7 @@ class MembraneTerm(Term):
 
     def __init__(self, blank, v, dt, jit_options=None):
         mesh, kin = blank.mesh, blank.kin
+        self.u, self.v = blank.u, v
         dx0 = dx_membrane(mesh)
         self.sections = [(mat, dx0 if sub is None else
                           ufl.dx(domain=mesh, subdomain_data=blank.cell_tags, subdomain_id=sub,

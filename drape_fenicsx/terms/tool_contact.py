@@ -75,7 +75,8 @@ class ToolContact(Term):
     ``s_accepted``, ``velocity`` (mm/s), ``target_force`` (N), ``time`` (s, of the accepted
     state) and the return-mapping ``friction_history``.
     UFL: ``traction``, ``pressure`` (compressive normal pressure, masked), ``gap_eff``, ``normal``,
-    ``slip_rate``, ``residual``.
+    ``slip_rate``, ``residual``; with force control ``normal_force_density`` (p n . m) and its
+    derivative with respect to the travel, ``normal_force_density_ds``.
     """
 
     def __init__(self, tool, blank, v, dt, *, k_n: float, friction_eps, friction_model: str = "regularised",
@@ -146,8 +147,12 @@ class ToolContact(Term):
         self.force_forms = [fem.form(traction[i] * dxv, jit_options=jit) for i in range(3)]
         self.press_force_form = fem.form(ufl.dot(traction, m) * dxv, jit_options=jit)
         self.G_form = self.dG_form = self.c_form = self.b_form = None
+        # force control: the normal force density along the motion and its travel derivative
+        # (UFL; the explicit driver evaluates them node by node)
+        self.normal_force_density = self.normal_force_density_ds = None
         if tool.control == "force":
             G = p * ufl.dot(normal, m)
+            self.normal_force_density, self.normal_force_density_ds = G, ufl.diff(G, s_var)
             self.G_form = fem.form(G * dxv, jit_options=jit)
             self.dG_form = fem.form(ufl.diff(G, s_var) * dxv, jit_options=jit)
             self.c_form = fem.form(-ufl.inner(ufl.diff(traction, s_var), v) * dxv, jit_options=jit)
