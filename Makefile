@@ -7,7 +7,7 @@ NP      ?= 2
 export OMP_NUM_THREADS := 1
 export PYVISTA_OFF_SCREEN := true
 
-.PHONY: venv demo demo-hemisphere test test-serial test-mpi benchmark benchmark-double-dome clean
+.PHONY: venv demo demo-implicit demo-hemisphere test test-serial test-mpi benchmark benchmark-double-dome clean
 
 venv: $(STAMP)
 
@@ -18,12 +18,16 @@ $(STAMP): requirements.txt pyproject.toml
 	$(PY) -m pip install --quiet --no-deps -e .
 	@touch $(STAMP)
 
-# the default case: the double dome, [0/90/0] stack, full stroke. DD_H = element size in mm:
-# 20 (about 30 s of stepping) is a first look, 15 (about 75 s) and 10 (10-14 min) also form the
-# full stroke; the benchmark's 5 is slow (README, "Double dome: known limits")
-DD_H ?= 20
+# the default case: the double dome, [0/90/0] stack, full stroke, explicit scheme on 2 ranks.
+# DD_H = element size in mm (README "Two commands" gives the cost of each size; DD_H=5 is the
+# benchmark mesh). demo-implicit: the same case with the implicit (Newton) solver.
+DD_H ?= 10
 demo: $(STAMP)
-	$(MPIRUN) -n $(NP) $(PY) demos/double_dome.py $(DD_H)
+	$(MPIRUN) -n $(NP) $(PY) demos/double_dome_explicit.py $(DD_H)
+
+DD_IMPLICIT_H ?= 20
+demo-implicit: $(STAMP)
+	$(MPIRUN) -n $(NP) $(PY) demos/double_dome.py $(DD_IMPLICIT_H)
 
 demo-hemisphere: $(STAMP)
 	$(MPIRUN) -n $(NP) $(PY) demos/hemisphere.py

@@ -19,6 +19,10 @@ from mpi4py import MPI
 REF_S_PER_INCREMENT = 23.4 / 35
 REF_DOFS = 2457  # (3 plies x 819 nodes x 3)
 PER_INCREMENT_EXPONENT = 1.4
+# the explicit driver at 5 mm (README "Implicit or explicit"): EXPLICIT_REF_MS per step on 2 ranks
+# with EXPLICIT_REF_DOFS, about linear in the DOFs per rank
+EXPLICIT_REF_MS = 11.0
+EXPLICIT_REF_DOFS = 37179
 
 
 def estimate_increments(case) -> float:
@@ -47,6 +51,13 @@ def _fmt_time(s: float) -> str:
     return f"{s / 3600:.1f} h"
 
 
+def estimate_explicit_wall_s(dofs: int, steps: float, ranks: int) -> float:
+    """A rough wall time (s) of the explicit steps: the measured cost per step scaled by the DOFs
+    per rank (the stable step shrinks as elements distort and tools close: a lower bound)."""
+    per = 1e-3 * EXPLICIT_REF_MS * (dofs / EXPLICIT_REF_DOFS) * 2.0 / max(ranks, 1)
+    return per * steps
+
+
 def check_case(case, comm=MPI.COMM_WORLD) -> str:
     """Build the run of ``case`` (no results written) and check its start; the verdict line.
     ``CaseError`` on every rank for anything a run would refuse at its start."""
@@ -59,10 +70,17 @@ def check_case(case, comm=MPI.COMM_WORLD) -> str:
     cells = msh.topology.index_map(msh.topology.dim).size_global
     nodes = m.ply.V.dofmap.index_map.size_global
     dofs = 3 * nodes
-    n_inc = estimate_increments(case)
-    est = estimate_wall_s(dofs, n_inc, comm.size)
     tools = ", ".join(t.name for t in case.tools)
     where = case.file or "case"
+    if case.solver.scheme == "explicit":
+        steps = sim.control.t_end / sim.driver.dt_stable
+        est = estimate_explicit_wall_s(dofs, steps, comm.size)
+        work = (f"explicit, stable step {sim.driver.dt_stable:.3g} s at mass scaling "
+                f"x{sim.driver.settings.mass_scaling:g}: about {math.ceil(steps)} steps")
+    else:
+        n_inc = estimate_increments(case)
+        est = estimate_wall_s(dofs, n_inc, comm.size)
+        work = f"about {math.ceil(n_inc)} increments"
     return (f"OK: {where} is valid: {len(case.plies)} ply(ies), tools {tools}; {cells} elements "
-            f"({case.mesh.element_size_mm:g} mm), {nodes} nodes, {dofs} DOFs; about {math.ceil(n_inc)} "
-            f"increments, roughly {_fmt_time(est)} on {comm.size} rank(s) (an estimate within a factor of about 3)")
+            f"({case.mesh.element_size_mm:g} mm), {nodes} nodes, {dofs} DOFs; {work}, roughly "
+            f"{_fmt_time(est)} on {comm.size} rank(s) (an estimate within a factor of about 3)")
