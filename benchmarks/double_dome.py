@@ -59,12 +59,13 @@ def show(r: dict) -> None:
           f"{f(r['max_shear_angle_deg'], '.2f')} deg, draw-in max {f(r['draw_in_max_mm'], '.2f')} mm")
     if r["scheme"] == "explicit":
         ms = r["ms_per_step"] or {}
-        total = sum(ms.values()) if ms else None
+        total = ms.get("step")  # the whole step: forces, force control and the update
+        rest = None if total is None else total - ms.get("forces", 0.0) - ms.get("force_control", 0.0)
         dt = r["stable_time_step_s"] or {}
         eq = r["equilibrium_check"] or {}
         print(f"  {r['steps']} steps, mass scaling x{f(r['mass_scaling'], 'g')}, stable step {f(dt.get('min'))}"
               f" .. {f(dt.get('first'))} s; ms per step {f(total)} (forces {f(ms.get('forces'))}, holder force "
-              f"control {f(ms.get('force_control'))}, update {f(ms.get('step'))})")
+              f"control {f(ms.get('force_control'))}, update and bookkeeping {f(rest)})")
         print(f"  kinetic/internal max {f(r['kinetic_to_internal_max'])}, work balance error "
               f"{f(r['energy_balance_error'])}, penetration/thickness {f(r['max_penetration_over_thickness'])}")
         print(f"  equilibrium check: converged {eq.get('converged')}, {eq.get('newton_iterations')} Newton, residual "

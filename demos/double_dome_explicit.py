@@ -32,7 +32,7 @@
 #   closed; its converged state is the result, and the report says what it changed.
 #
 # ```bash
-# mpirun -n 2 python demos/double_dome_explicit.py                # 10 mm: `make demo`
+# mpirun -n 2 python demos/double_dome_explicit.py                # 15 mm: `make demo`
 # mpirun -n 2 python demos/double_dome_explicit.py 5              # the 5 mm benchmark mesh
 # mpirun -n 2 python demos/double_dome_explicit.py 10 demos/double_dome_45_90_45.toml
 # DRAPE_DEMO_QUICK=1 python demos/double_dome_explicit.py         # 25 mm, part of the stroke (tests)
@@ -57,7 +57,7 @@ here = Path(__file__).resolve().parent
 case_file = Path(sys.argv[2]) if len(sys.argv) > 2 else here / "double_dome.toml"
 case = load_case(case_file)
 out = Path("results").resolve() / f"{case.name}_explicit_demo"
-changes = {"output.directory": str(out), "solver.scheme": "explicit", "mesh.element_size_mm": 10.0}
+changes = {"output.directory": str(out), "solver.scheme": "explicit", "mesh.element_size_mm": 15.0}
 if case.solver.explicit.mass_scaling is None:
     changes["solver.explicit.mass_scaling"] = 1000.0
 if os.environ.get("DRAPE_DEMO_QUICK") == "1":  # reduced size: coarse mesh, part of the stroke
@@ -100,7 +100,7 @@ if comm.rank == 0:
     eq = e["equilibrium_check"] or {}
     print(f"max shear angle {summary['max_shear_angle_deg']:.1f} deg, max draw-in {summary['draw_in_max_mm']:.1f} mm, "
           f"peak punch force {summary['peak_tool_forces_N']['punch']:.1f} N")
-    print(f"{e['steps']} steps ({sum(e['ms_per_step'].values()):.2f} ms each), kinetic/internal energy max "
+    print(f"{e['steps']} steps ({e['ms_per_step']['step']:.2f} ms each), kinetic/internal energy max "
           f"{e['kinetic_to_internal_max']:.3f}, work balance error {e['energy']['balance_error']:.2e}")
     if eq:
         print(f"equilibrium check: converged {eq['converged']}, residual {eq['residual_before_N']:.3g} -> "

@@ -10,8 +10,9 @@ one quasi-static increment with the tools at rest:
 * at the end of the stroke (the trust check): Newton from the explicit state. The report gives
   the residual before (the out-of-balance force of the explicit state, N) and after, the change
   of the maximum shear angle and of the draw-in the equilibration causes, and the equilibrated
-  state becomes the result of the run. If Newton does not converge the explicit state stays
-  the result and the report says so.
+  state becomes the result of the run. A Newton that does not converge is retried with the
+  increment cut to a quarter (twice by default); if none converges the explicit state stays the
+  result and the report says so.
 
 Friction in such an increment: the slip starts at zero, so the friction forces of the explicit
 state (which slid) first vanish and are rebuilt as stick forces from the small slips Newton
@@ -32,9 +33,11 @@ from petsc4py import PETSc
 class ImplicitEquilibrium:
     """Quasi-static increments with the tools at rest, by the implicit solver of ``model``."""
 
-    def __init__(self, model, petsc_options=None, dt: float = 0.01, relaxed_residual: float = 1e-3):
+    def __init__(self, model, petsc_options=None, dt: float = 0.01, relaxed_residual: float = 1e-3,
+                 cutbacks: int = 2):
         self.model = model
         self.dt = float(dt)
+        self.cutbacks = int(cutbacks)  # retries of the final check at dt / 4, dt / 16, ...
         self.petsc_options = dict(petsc_options or {})
         self.relaxed_residual = float(relaxed_residual)
         self._solver = None
@@ -89,6 +92,8 @@ class ImplicitEquilibrium:
         else:
             model.ply.u.x.array[:] = u0
             model.ply.u.x.scatter_forward()
+            for tt in model.tool_terms:  # (a force-controlled travel is a Newton unknown too)
+                tt.s.value = travel[tt.name]
             report["residual_after_N"] = math.nan
         model.ply.u_prev.x.array[:] = model.ply.u.x.array
         model.time = t
@@ -99,7 +104,21 @@ class ImplicitEquilibrium:
         """The end-of-run check of an ``ExplicitSimulation`` (module docstring)."""
         model, driver = self.model, sim.driver
         before = {"max_shear_angle_deg": model.max_shear_angle_deg(), "draw_in": sim.draw_in.update()}
-        report = self.solve_at_rest(driver.time)
+        # a Newton that fails is cut back like an implicit increment: a shorter increment makes
+        # the regularised stick and the inertia stiffer, which Newton from a dynamic state needs
+        dt0, attempts, t_start = self.dt, [], time.perf_counter()
+        try:
+            for k in range(self.cutbacks + 1):
+                self.dt = dt0 / 4**k
+                report = self.solve_at_rest(driver.time)
+                attempts.append({"increment_s": self.dt, "converged": report["converged"],
+                                 "newton_iterations": report["newton_iterations"]})
+                if report["converged"]:
+                    break
+        finally:
+            self.dt = dt0
+        report["attempts"] = attempts
+        report["wall_time_s"] = time.perf_counter() - t_start
         if report["converged"]:
             after = {"max_shear_angle_deg": model.max_shear_angle_deg(), "draw_in": sim.draw_in.update()}
             report["max_shear_change_deg"] = after["max_shear_angle_deg"] - before["max_shear_angle_deg"]
