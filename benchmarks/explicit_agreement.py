@@ -90,15 +90,20 @@ def main():
                                                     "double_dome:15", "double_dome:10"], help="name:element size")
     p.add_argument("--md", default=str(REPO / "benchmarks" / "EXPLICIT_AGREEMENT.md"))
     args = p.parse_args()
-    rows = []
+    rows, failed = [], []
     out = REPO / "results" / "benchmarks" / "explicit_agreement.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     for item in args.cases:
         name, h = item.split(":")
-        rows.append(compare(name, float(h)))
+        try:
+            rows.append(compare(name, float(h)))
+        except RuntimeError as err:  # a run that fails is reported, the others still run
+            failed.append(f"{name} {h} mm: {str(err)[-400:]}")
+            print(f"FAILED {failed[-1]}", flush=True)
+            continue
         print(json.dumps(rows[-1]), flush=True)
         out.write_text(json.dumps(rows, indent=2))
-    text = table(rows)
+    text = table(rows) + ("\n\nRuns that failed:\n\n" + "\n".join(f"* {f}" for f in failed) if failed else "")
     print(text)
     Path(args.md).write_text("# Explicit vs implicit: agreement on the cases the implicit solve finishes\n\n"
                              "Written by `benchmarks/explicit_agreement.py` (2 ranks; explicit: mass scaling x1000, "

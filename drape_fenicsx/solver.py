@@ -24,6 +24,8 @@ checks collectively whether any rank failed before it assembles).
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 from dolfinx import fem
 from dolfinx.fem import petsc as fem_petsc
@@ -133,8 +135,8 @@ class FormingSolver:
         self._base = self.J  # pattern without ply-ply contact
         self._contact_pattern = None  # pattern version of the ply-ply contact in self.J
         self.Kc = None
-        self.snes.setFunction(self._residual, self.b)
-        self.snes.setJacobian(self._jacobian, self.J, self.J)
+        self.snes.setFunction(_weak(self._residual), self.b)
+        self.snes.setJacobian(_weak(self._jacobian), self.J, self.J)
         self.force_tools = model.force_controlled()
         self.woodbury = None
         if self.force_tools:
@@ -151,7 +153,7 @@ class FormingSolver:
         self.relaxed_residual, self.relaxed_after = float(relaxed_residual), int(relaxed_after)
         self.relaxed_increments = 0  # increments accepted by the relaxed criterion
         self._f0 = None
-        self.snes.setConvergenceTest(self._convergence_test)
+        self.snes.setConvergenceTest(_weak(self._convergence_test))
         self.last_domain_error = None
         self.timings = {"residual": 0.0, "jacobian": 0.0, "solve": 0.0}
 
@@ -287,7 +289,7 @@ class FormingSolver:
         if self.J is not self._base:
             self.J.destroy()
         self.J, self.Kc = J, Kc
-        self.snes.setJacobian(self._jacobian, self.J, self.J)
+        self.snes.setJacobian(_weak(self._jacobian), self.J, self.J)
         self._contact_pattern = key
 
     def _convergence_test(self, snes, it, norms):
@@ -380,6 +382,19 @@ class FormingSolver:
             mat.destroy()
         if self.model.bending is not None:
             self.model.bending.destroy()
+
+
+def _weak(method):
+    """A callback for PETSc that does not keep its solver alive. PETSc holds its callbacks from C,
+    where Python's garbage collector cannot see them: a bound method there makes the solver, its
+    model and every mesh of it immortal, and each DOLFINx mesh holds duplicated MPI communicators
+    (MPICH has 2048 per process, so a long calibration or test session would run out)."""
+    ref = weakref.WeakMethod(method)
+
+    def call(*args):
+        return ref()(*args)
+
+    return call
 
 
 def _lor():

@@ -119,3 +119,20 @@ def test_increment_recovers_after_steady_steps():
     assert c.dt == pytest.approx(0.2625)
     c.converged(3)  # easy: grows at once
     assert c.dt == pytest.approx(0.39375)
+
+
+def test_a_finished_run_frees_its_mesh_and_communicators(tmp_path):
+    """PETSc keeps its solver callbacks from C, out of sight of Python's garbage collector: they
+    must not keep the solver alive, or every run would keep its meshes and their duplicated MPI
+    communicators (MPICH has 2048 per process) until the process ends."""
+    import gc
+    import weakref
+
+    case = hemisphere_case(tmp_path / "out", checkpoint_every=0, stroke=4.0).updated(
+        {"mesh.element_size_mm": 20.0, "output.vtx": False, "output.png": False})
+    sim = build_simulation(case, MPI.COMM_SELF, progress=False)
+    sim.run()
+    mesh, solver = weakref.ref(sim.model.ply.mesh), weakref.ref(sim.solver)
+    del sim
+    gc.collect()
+    assert solver() is None and mesh() is None

@@ -23,25 +23,20 @@ Post-processors keep compiled expressions and output Functions per model in ``ca
 
 from __future__ import annotations
 
-import weakref
-
 import numpy as np
 from dolfinx import fem, la
 from dolfinx.mesh import exterior_facet_indices
 
 from drape_fenicsx.kinematics import PlyKinematics
 
-_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-
-
 def cache(model) -> dict:
-    """Per-model store of compiled post-processing objects (dropped with the model)."""
-    try:
-        return _CACHE.setdefault(model, {})
-    except TypeError:  # objects without weakref support: store on the object itself
-        if not hasattr(model, "_postprocess_cache"):
-            model._postprocess_cache = {}
-        return model._postprocess_cache
+    """Per-model store of compiled post-processing objects, kept on the model (dropped with it).
+    Not a WeakKeyDictionary: its values refer back to the model, which would keep every model
+    and its meshes alive for the whole process."""
+    c = getattr(model, "_postprocess_cache", None)
+    if c is None:
+        c = model._postprocess_cache = {}
+    return c
 
 
 def layers_of(model) -> "PlyLayers":
