@@ -27,7 +27,6 @@ from __future__ import annotations
 import weakref
 
 import numpy as np
-from dolfinx import fem
 from dolfinx.fem import petsc as fem_petsc
 from petsc4py import PETSc
 
@@ -358,8 +357,9 @@ class FormingSolver:
         self.relaxed_increments = state.scalars["relaxed_increments"]
         self.timings.update(state.scalars["timings"])
 
-    def reaction(self, cond_index: int = None) -> np.ndarray:
-        """Internal force summed over the Dirichlet nodes of a condition (N, 3 components)."""
+    def residual_vector(self):
+        """The residual at the model's current state, owned rows complete (ply-ply contact
+        included, no boundary conditions applied); a new PETSc vector the caller destroys."""
         model = self.model
         b = fem_petsc.create_vector(model.ply.V)
         model.update_nonlinear_state()
@@ -367,6 +367,12 @@ class FormingSolver:
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         if model.ply_contact is not None:
             model.ply_contact.add_residual(b)
+        return b
+
+    def reaction(self, cond_index: int = None) -> np.ndarray:
+        """Internal force summed over the Dirichlet nodes of a condition (N, 3 components)."""
+        model = self.model
+        b = self.residual_vector()
         n_owned = model.ply.V.dofmap.index_map.size_local
         arr = b.array_r.reshape(-1, 3)
         cond = model.dirichlet[cond_index if cond_index is not None else 0]

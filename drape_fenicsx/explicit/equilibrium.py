@@ -27,7 +27,6 @@ import time
 import numpy as np
 from dolfinx.fem import petsc as fem_petsc
 from mpi4py import MPI
-from petsc4py import PETSc
 
 
 class ImplicitEquilibrium:
@@ -53,12 +52,7 @@ class ImplicitEquilibrium:
     def residual_norm(self) -> float:
         """2-norm of the residual at the model's current state (N; collective)."""
         solver, model = self.solver, self.model
-        b = fem_petsc.create_vector(model.ply.V)
-        model.update_nonlinear_state()
-        fem_petsc.assemble_vector(b, solver.problem.F)
-        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        if model.ply_contact is not None:
-            model.ply_contact.add_residual(b)
+        b = solver.residual_vector()
         fem_petsc.set_bc(b, model.bcs, x0=solver.problem.x, alpha=-1.0)
         norm = b.norm()
         b.destroy()

@@ -28,6 +28,7 @@ import ufl
 from mpi4py import MPI
 
 from drape_fenicsx.explicit.layout import NodalExpression
+from drape_fenicsx.terms.tool_contact import safeguarded_travel_step
 
 
 class ExplicitToolContact:
@@ -109,16 +110,7 @@ class ExplicitToolContact:
             r = G - target
             if abs(r) <= tol:
                 break
-            if r < 0:
-                lo = max(lo, s)
-            else:
-                hi = min(hi, s)
-            s_new = s - r / dG if dG > 0 else (s + probe if r < 0 else s - probe)
-            if not (lo < s_new < hi):
-                if math.isfinite(lo) and math.isfinite(hi):
-                    s_new = 0.5 * (lo + hi)
-                else:
-                    s_new = s + probe if r < 0 else s - probe
+            s_new, lo, hi = safeguarded_travel_step(s, r, dG, lo, hi, probe)
             if abs(s_new) > tt.tool.max_travel:
                 raise RuntimeError(
                     f"force-controlled tool {tt.tool.name!r} would travel beyond max_travel_mm = "

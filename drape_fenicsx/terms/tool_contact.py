@@ -229,18 +229,7 @@ class ToolContact(Term):
             r = assemble_sum(self.G_form, self.comm) - target
             if abs(r) <= tol:
                 break
-            if r < 0:
-                lo = max(lo, s)
-            else:
-                hi = min(hi, s)
-            dG = assemble_sum(self.dG_form, self.comm)
-            s_new = s - r / dG if dG > 0 else (s + probe if r < 0 else s - probe)
-            if not (lo < s_new < hi):
-                if math.isfinite(lo) and math.isfinite(hi):
-                    s_new = 0.5 * (lo + hi)
-                else:
-                    s_new = s + probe if r < 0 else s - probe
-            s = s_new
+            s, lo, hi = safeguarded_travel_step(s, r, assemble_sum(self.dG_form, self.comm), lo, hi, probe)
             if abs(s) > self.tool.max_travel:
                 # usually a wild Newton trial point; reported as a domain error so the line
                 # search backtracks, and named in the message if the run has to stop
@@ -259,3 +248,21 @@ class ToolContact(Term):
     def press_force(self) -> float:
         """Force along the tool's motion direction (what the press measures), N."""
         return assemble_sum(self.press_force_form, self.comm)
+
+
+def safeguarded_travel_step(s, r, dG, lo, hi, probe):
+    """One step of the safeguarded Newton iteration on a force-controlled tool's travel s for the
+    force residual r = G(s) - target (G grows with s): Newton where it stays inside the bracket
+    [lo, hi] of travels known to be below / above the target, bisection of the bracket otherwise,
+    a step of ``probe`` (mm) while one side is still open. Returns (s_new, lo, hi)."""
+    if r < 0:
+        lo = max(lo, s)
+    else:
+        hi = min(hi, s)
+    s_new = s - r / dG if dG > 0 else (s + probe if r < 0 else s - probe)
+    if not (lo < s_new < hi):
+        if math.isfinite(lo) and math.isfinite(hi):
+            s_new = 0.5 * (lo + hi)
+        else:
+            s_new = s + probe if r < 0 else s - probe
+    return s_new, lo, hi
