@@ -65,7 +65,8 @@ def corner_nodes(ply, corners_xy, radius_mm: float = 0.0, layers=None) -> list[n
     """
     X = ply.reference_points()
     node_layer = ply.node_layer
-    layers = sorted(set(node_layer.tolist())) if layers is None else list(layers)
+    # every layer of the stack, not the layers this rank happens to hold: the loop below is collective
+    layers = list(range(len(ply.layers))) if layers is None else list(layers)
     comm = ply.mesh.comm
     out = []
     for c in corners_xy:
