@@ -35,3 +35,22 @@ def test_missing_base_and_cycles_are_case_errors(tmp_path):
     with pytest.raises(CaseError) as err:
         load_case(a)
     assert err.value.key == "extends"
+
+
+FORMING_CASES = sorted(p.name for p in (REPO / "demos").glob("*.toml")
+                       if p.name.startswith(("double_dome", "hemisphere", "segmented_stamps")))
+
+
+@pytest.mark.parametrize("name", FORMING_CASES)
+def test_every_demo_case_file_is_valid(name):
+    """The demos' forming case files (also those only the benchmarks run) load without an error."""
+    case = load_case(REPO / "demos" / name)
+    assert case.plies and case.tools
+
+
+def test_the_layup_cases_differ_from_the_base_case_in_their_plies_only():
+    base = load_case(REPO / "demos" / "double_dome.toml")
+    for name in ("double_dome_45_90_45.toml", "double_dome_ud_quasi_isotropic.toml"):
+        variant = load_case(REPO / "demos" / name)
+        assert [t.name for t in variant.tools] == [t.name for t in base.tools], name
+        assert variant.process == base.process, name
