@@ -252,6 +252,31 @@ def test_parameter_at_its_bound_is_not_a_finding():
         any("bound" in r["reason"] for r in v["rejected"])
 
 
+def test_a_term_made_redundant_by_a_later_one_is_dropped_and_the_model_refitted():
+    """Chosen first, the quadratic (bounded below by 0) is at its bound once the cubic is fitted with
+    it: it is not reported as found, and the final model is the cubic alone, refitted."""
+    from drape_fenicsx.diagnosis.engine import _drop_unidentified, _fit, _Spec
+
+    x = np.linspace(0.0, 1.0, 60)
+    y = 1.0 + 2.0 * x - 0.3 * x ** 2 + 0.8 * x ** 3 + np.random.default_rng(2).normal(0, 0.02, x.size)
+    forward = _toy(y, x, _cands("quad", "cubic", quad=(0.0, 10.0)), sigma=0.02)
+    fit, s_fit = np.ones(x.size, bool), np.full(x.size, 0.02)
+    chosen, mechs = ["quad", "cubic"], ["quad", "cubic"]
+    findings = [{"round": 1, "mechanism": "quad", "term": "quad"}, {"round": 2, "mechanism": "cubic", "term": "cubic"}]
+    spec = _Spec(forward, chosen)
+    joint = _fit(spec, forward.observations, fit, s_fit, None, 200)
+    assert joint.at_bound[spec.parameters.index(next(p for p in spec.parameters if p.name == "quad.c"))]
+    rejected = []
+    result, spec = _drop_unidentified(findings, chosen, mechs, rejected, joint, spec, forward, forward.observations,
+                                      fit, s_fit, 200, lambda *a: None)
+    assert chosen == mechs == ["cubic"] and [f["term"] for f in findings] == ["cubic"]
+    assert rejected[0]["term"] == "quad" and "at its bound" in rejected[0]["flags"][0]
+    assert spec.keys == ["cubic"] and [p.name for p in spec.parameters] == ["a", "b", "cubic.c"]
+    alone = _fit(_Spec(forward, ["cubic"]), forward.observations, fit, s_fit, None, 200)
+    np.testing.assert_allclose(result.values, alone.values, rtol=1e-6, atol=1e-8)
+    assert result.chi2 < joint.chi2 * 1.5
+
+
 def test_held_out_recordings_judge_the_refit():
     """A cubic fits a sine-shaped effect on x in [0, 1] but mispredicts x in [1.5, 2.5]: the verdict
     says that the refit worsens the held-out recordings and reports no finding."""

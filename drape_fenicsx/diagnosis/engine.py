@@ -335,6 +335,12 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
         cur_cv = min(term_rep.cv, _mechanism_cv(wm))
         say(f"round {rnd}: chose {wm['mechanism']} as {law['term']} (CV {finding['cv_before']:.1f} -> {cur_cv:.1f})")
 
+    # a term chosen in an early round can lose its identity when a later one takes over its effect
+    # (a force offset absorbed by crossover friction): in the joint refit its parameters sit at a
+    # bound or are uncertain; it is then not reported as found and the model is refitted without it
+    current, cur_spec = _drop_unidentified(findings, chosen, chosen_mechs, rejected, current, cur_spec,
+                                           forward, obs_fit, fit, s_fit, max_nfev, say)
+
     # 6. adequacy of the final model
     f_final_all = cur_spec.predict(current.values)
     adq = adequacy(obs_fit, current.weighted_residuals, current.jacobian, alpha=a_adeq, window=window,
@@ -470,6 +476,31 @@ def _refit_term(key, score, cur_spec, current, chosen, obs_fit, fit, s_fit, max_
     sig = _rank.project_off(current.jacobian, ((f_new - f_cur) / s_fit)[:, None])[:, 0]
     cv = _cv.cv_score(res.weighted_residuals, res.jacobian, cv_blocks)
     return _Refit(key, spec, res, cv, sig, lr, dof, p_lr, _parameter_flags(c, res, [p.name for p in spec.parameters]))
+
+
+def _drop_unidentified(findings, chosen, chosen_mechs, rejected, current, cur_spec, forward, obs_fit, fit, s_fit,
+                       max_nfev, say):
+    """Remove (one at a time, refitting after each) the chosen terms whose parameters in the joint
+    refit of all chosen terms are at a bound or uncertain; returns the final (result, spec)."""
+    while chosen:
+        names = [p.name for p in cur_spec.parameters]
+        weak = [(i, flags) for i, f in enumerate(findings)
+                if (flags := _parameter_flags(forward.candidate(f["term"]), current, names))]
+        if not weak:
+            break
+        i, flags = weak[0]
+        f = findings.pop(i)
+        chosen.pop(i)
+        chosen_mechs.pop(i)
+        rejected.append({"mechanism": f["mechanism"], "round": f["round"], "term": f["term"], "flags": flags,
+                         "reason": "in the joint refit with the later terms its parameters are at a bound or "
+                                   "uncertain: not reported as found"})
+        say(f"dropped {f['term']}: " + "; ".join(flags))
+        values = dict(zip(names, current.values))
+        cur_spec = _Spec(forward, chosen)
+        x0 = np.array([values.get(p.name, p.initial) for p in cur_spec.parameters], float)
+        current = _fit(cur_spec, obs_fit, fit, s_fit, x0, max_nfev)
+    return current, cur_spec
 
 
 def _represent(m, cur_spec, current, chosen, obs_fit, fit, s_fit, max_nfev, cv_blocks, forward):
