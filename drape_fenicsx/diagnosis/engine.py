@@ -23,7 +23,9 @@ returns a ``Diagnosis`` (JSON-able verdict + arrays for the report):
 5. **Law.** Within the chosen mechanism, every library law is fitted and compared with the
    flexible term by a likelihood ratio: if the best law is significantly worse the library
    form is reported inadequate and the flexible term is kept. A law whose parameters end at a
-   bound or have an uncertainty larger than their value is not reported as found.
+   bound or have an uncertainty larger than their value is not reported as found; so is a term
+   chosen in an earlier round whose parameters end there in the joint refit with the later
+   terms (it is dropped and the model refitted without it).
 6. **Adequacy of the final model.** Chi-square, located windows (Holm), lag-one structure of
    the residuals along each curve and a Gaussian-process discrepancy (``discrepancy``,
    Kennedy-O'Hagan): any significant one means a misfit is left.
