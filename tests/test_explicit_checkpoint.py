@@ -1,7 +1,7 @@
 """The explicit scheme across partitions and restarts: the coarse, short hemisphere of
 ``test_checkpoint`` run with ``[solver] scheme = "explicit"`` on 1 and 2 ranks agrees to a stated
-tolerance, and a run killed with SIGKILL after a checkpoint and resumed with ``drape run --resume``
-ends at the uninterrupted state.
+tolerance, and a run killed with SIGKILL after a checkpoint, or stopped by SIGINT / SIGTERM, and
+resumed with ``drape run --resume`` ends at the uninterrupted state.
 
 1 vs 2 ranks: central differences add the nodal forces in another order on another partition,
 and the dynamics with stick-slip friction amplify round-off: in this case a random perturbation
@@ -15,6 +15,7 @@ Every run is a subprocess with a timeout (the worker of ``test_checkpoint``).
 """
 
 import json
+import signal
 
 import numpy as np
 import pytest
@@ -73,3 +74,30 @@ def test_killed_explicit_run_resumes_to_the_uninterrupted_state(tmp_path, ranks,
     assert s2["explicit"]["steps"] == s1["explicit"]["steps"]
     assert rel < 1e-10, rel
     assert json.loads((out / "status.json").read_text())["status"] == "complete"
+
+
+@pytest.mark.parametrize("ranks,sig", [(1, signal.SIGTERM), (2, signal.SIGINT)])
+def test_interrupted_explicit_run_stops_with_a_checkpoint_and_resumes(tmp_path, ranks, sig, reference):
+    """A signal stops the explicit run at an output row on every rank: exit 128 + signal, a
+    checkpoint, status ``interrupted``; ``--resume`` ends at the uninterrupted state."""
+    from test_faults import run_interrupted, status
+
+    case = _case(tmp_path, "signalled")
+    out = tmp_path / "signalled"
+    code, _, stderr = run_interrupted(ranks, case, out, sig, after_rows=3, timeout=300)
+    assert code == 128 + sig, (code, stderr[-3000:])
+    st = status(out)
+    assert st["status"] == "interrupted" and st["signal"] == signal.Signals(sig).name, st
+    assert (out / "checkpoints").is_dir() and not (out / "summary.json").exists()
+
+    r = run(ranks, WORKER, str(case), str(tmp_path / "res.npz"), "--resume", timeout=400)
+    assert r.returncode == 0, r.stderr[-3000:]
+    k1, u1, s1 = final_state(reference[ranks])
+    k2, u2, s2 = final_state(tmp_path / "res.npz")
+    np.testing.assert_array_equal(k1, k2)
+    rel = np.abs(u1 - u2).max() / np.abs(u1).max()
+    print(f"explicit, {ranks} rank(s), {signal.Signals(sig).name}: resumed vs uninterrupted max |du|/max|u| = {rel:.3e}")
+    assert s2["resumed_from"] is not None
+    assert s2["explicit"]["steps"] == s1["explicit"]["steps"]
+    assert rel < 1e-10, rel
+    assert status(out)["status"] == "complete"
