@@ -80,7 +80,10 @@ def _pid_alive(pid: int) -> bool:
         return False
     except (PermissionError, ValueError, TypeError, OverflowError):
         return True  # (exists, owned by someone else; or unreadable: assume alive)
-    return True
+    try:  # a zombie (killed, not yet reaped by its parent) holds nothing any more
+        return Path(f"/proc/{int(pid)}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
 
 
 def acquire_lock(directory: Path, run_id: str) -> str | None:

@@ -114,10 +114,50 @@ def run_killed(ranks, case: Path, out: Path, wait_for: Path, timeout=180):
                 raise AssertionError("timeout waiting for the checkpoint")
             time.sleep(0.02)
     finally:
-        os.killpg(p.pid, signal.SIGKILL)
+        # MPICH's hydra starts its proxy and every rank in sessions of their own, so killing
+        # mpirun's group would orphan the ranks for a while: kill the whole tree, as a crash of
+        # the node would, and wait until no process of it is left.
+        tree = _descendants(p.pid) | {p.pid}
+        for pid in tree:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
         p.wait(timeout=30)
-    time.sleep(0.3)  # (mpirun's children die with the group)
+        t1 = time.monotonic()
+        while any(_alive(pid) for pid in tree):
+            assert time.monotonic() - t1 < 30, f"killed processes still alive: {sorted(tree)}"
+            time.sleep(0.05)
     return p
+
+
+def _children() -> dict[int, list[int]]:
+    children: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    return children
+
+
+def _descendants(pid: int) -> set[int]:
+    children, found, todo = _children(), set(), [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            if c not in found:
+                found.add(c)
+                todo.append(c)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie, dead but not yet reaped, counts as gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
 
 
 def final_state(npz):
