@@ -166,7 +166,7 @@ Complete examples per test: README.md, section "Calibration and diagnosis" (the 
 
 Writes verdict.json, report.md, report.html and figures. Example:
   drape diagnose demos/diagnose_friction.toml --recordings demos/recordings_friction
-  drape diagnose demos/diagnose_twintex_sizes.toml
+  drape diagnose demos/diagnose_hemisphere.toml --recordings results/diagnosis/recordings_forming_rate
 """
 
 VIRTUAL_HELP = """\

@@ -65,6 +65,15 @@ def _diaphragm(text):
     return out
 
 
+def _diagnosis(text):
+    """The verdict lines of the friction diagnosis: the concealed rate-dependent friction is named,
+    the fit comes down to the noise and the held-out error falls."""
+    m = re.search(r"verdict: (\w+); terms added: (.*)", text)
+    assert m[1] == "explained" and m[2].split(", ")[0] == "rate_friction", m[0]
+    f = re.search(rf"fit RMS/noise {NUMBER} -> {NUMBER}; held-out RMS {NUMBER} -> {NUMBER} N \(ratio {NUMBER}\)", text)
+    return {"rms_over_noise_before": float(f[1]), "rms_over_noise_after": float(f[2]), "held_out_ratio": float(f[5])}
+
+
 # demo: (parser, expected ranges of the figures, 1 vs 2 ranks spread per figure (absolute, relative))
 DEMOS = {
     "double_dome.py": (_figures_line, {"max_shear_deg": (3.0, 7.0), "draw_in_mm": (1.0, 4.0),
@@ -91,8 +100,10 @@ DEMOS = {
                                           "contact_free": (50.0, 100.0), "contact_foam": (50.0, 100.0),
                                           "gap_free": (0.0, 2.0), "gap_foam": (0.0, 2.0)},
                              {"zeta_free": (0, 1e-6), "zeta_foam": (0, 1e-6)}),
+    "diagnose_friction.py": (_diagnosis, {"rms_over_noise_before": (1.5, 5.0), "rms_over_noise_after": (0.5, 1.2),
+                                          "held_out_ratio": (0.0, 0.7)},
+                             {"rms_over_noise_after": (0, 1e-6)}),  # the same data and arithmetic on every rank
 }
-# (the diagnosis and calibration demos have their own reduced runs and tests)
 
 
 def _run(demo: str, ranks: int, cwd: Path, timeout: float = 900) -> str:
