@@ -14,6 +14,7 @@ import re
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from test_checkpoint import MPIRUN, PY, REPO
@@ -131,3 +132,36 @@ def test_demo_on_one_and_two_ranks(demo, tmp_path):
     for key, (abs_tol, rel_tol) in spread.items():
         a, b = figures[1][key], figures[2][key]
         assert abs(a - b) <= abs_tol + rel_tol * abs(a), (demo, key, a, b)
+
+
+def _calibrate(case: str, ranks: int, out: Path) -> dict:
+    cmd = [PY, "-m", "drape_fenicsx", "calibrate", str(REPO / "demos" / case), "-o", str(out), "--quiet"]
+    if ranks > 1:
+        cmd = [MPIRUN, "-n", str(ranks), *cmd]
+    env = dict(os.environ, OMP_NUM_THREADS="1", PYVISTA_OFF_SCREEN="true")
+    p = subprocess.run(cmd, cwd=out.parent, env=env, capture_output=True, text=True, timeout=600,
+                       start_new_session=True)
+    assert p.returncode == 0, f"{case} on {ranks} rank(s) failed:\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+    assert (out / "card.toml").is_file() and (out / "fit.png").is_file()
+    return json.loads((out / "report.json").read_text())["result"]
+
+
+# calibration case: lowest R^2 accepted per dataset (measured: 0.99992; 0.99957 and 0.99790)
+CALIBRATION_CASES = {"calibration_twintex_bias.toml": 0.9995, "calibration_twintex_two_sizes.toml": 0.995}
+
+
+@pytest.mark.parametrize("case", sorted(CALIBRATION_CASES))
+def test_calibration_demo_case_on_one_and_two_ranks(case, tmp_path):
+    """The calibration case files of ``demos/`` (FE bias-extension test in the loop, sample data of
+    ``demos/data``) fit their curves, and 2 ranks (FE Jacobian columns in parallel) give the 1-rank
+    parameters: to 1e-6 where a parameter is well determined, to 1e-3 of its standard error where it
+    is not (the last knot of the two-size fit, std 494 N/mm, is reported as uncertain and moves by
+    1e-3 N/mm with the partition's round-off)."""
+    res = {ranks: _calibrate(case, ranks, tmp_path / f"ranks{ranks}") for ranks in (1, 2)}
+    for ranks, r in res.items():
+        for d in r["datasets"]:
+            assert d["r2"] > CALIBRATION_CASES[case], (case, ranks, d["name"], d["r2"])
+    p1, std = (np.array([p[k] for p in res[1]["parameters"]]) for k in ("value", "std"))
+    p2 = np.array([p["value"] for p in res[2]["parameters"]])
+    tol = 1e-6 * np.abs(p1) + 1e-3 * std + 1e-12
+    assert np.all(np.abs(p2 - p1) <= tol), (case, p1, p2, tol)
