@@ -75,6 +75,17 @@ def _diagnosis(text):
     return {"rms_over_noise_before": float(f[1]), "rms_over_noise_after": float(f[2]), "held_out_ratio": float(f[5])}
 
 
+def _calibration(text):
+    m = re.search(rf"twintex R2 {NUMBER}, binder R2 {NUMBER}, centre - ideal up to 30 deg {NUMBER} deg, "
+                  rf"cantilever tip {NUMBER} mm \(elastica {NUMBER} mm\)", text)
+    return {"twintex_r2": float(m[1]), "binder_r2": float(m[2]), "centre_minus_ideal_deg": float(m[3]),
+            "tip_mm": float(m[4]), "tip_over_elastica": float(m[4]) / float(m[5])}
+
+
+# demos that need the measured curves of ../shared/data/real (skipped without it)
+NEEDS_SHARED_DATA = {"calibrate_real_data.py"}
+SHARED_DATA = REPO.parent / "shared" / "data" / "real"
+
 # demo: (parser, expected ranges of the figures, 1 vs 2 ranks spread per figure (absolute, relative))
 DEMOS = {
     "double_dome.py": (_figures_line, {"max_shear_deg": (3.0, 7.0), "draw_in_mm": (1.0, 4.0),
@@ -101,6 +112,11 @@ DEMOS = {
                                           "contact_free": (50.0, 100.0), "contact_foam": (50.0, 100.0),
                                           "gap_free": (0.0, 2.0), "gap_foam": (0.0, 2.0)},
                              {"zeta_free": (0, 1e-6), "zeta_foam": (0, 1e-6)}),
+    # Cao et al. (2008): the central zone follows the pin-joint angle within 5 deg up to 30 deg
+    "calibrate_real_data.py": (_calibration, {"twintex_r2": (0.9995, 1.0), "binder_r2": (0.999, 1.0),
+                                              "centre_minus_ideal_deg": (0.0, 5.0), "tip_mm": (95.0, 110.0),
+                                              "tip_over_elastica": (0.97, 1.05)},
+                               {"twintex_r2": (1e-6, 0), "binder_r2": (1e-9, 0), "tip_mm": (0.05, 0)}),
     "diagnose_friction.py": (_diagnosis, {"rms_over_noise_before": (1.5, 5.0), "rms_over_noise_after": (0.5, 1.2),
                                           "held_out_ratio": (0.0, 0.7)},
                              {"rms_over_noise_after": (0, 1e-6)}),  # the same data and arithmetic on every rank
@@ -119,6 +135,8 @@ def _run(demo: str, ranks: int, cwd: Path, timeout: float = 900) -> str:
 
 @pytest.mark.parametrize("demo", sorted(DEMOS))
 def test_demo_on_one_and_two_ranks(demo, tmp_path):
+    if demo in NEEDS_SHARED_DATA and not SHARED_DATA.is_dir():
+        pytest.skip(f"{SHARED_DATA} is not available")
     parse, ranges, spread = DEMOS[demo]
     figures = {}
     for ranks in (1, 2):
@@ -165,3 +183,7 @@ def test_calibration_demo_case_on_one_and_two_ranks(case, tmp_path):
     p2 = np.array([p["value"] for p in res[2]["parameters"]])
     tol = 1e-6 * np.abs(p1) + 1e-3 * std + 1e-12
     assert np.all(np.abs(p2 - p1) <= tol), (case, p1, p2, tol)
+
+
+def test_every_demo_script_is_run_by_these_tests():
+    assert sorted(p.name for p in (REPO / "demos").glob("*.py")) == sorted(DEMOS)
