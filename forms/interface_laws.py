@@ -569,8 +569,23 @@ class CrossCoulombAdhesion(InterfaceLaw):
 
 
 # ----------------------------------------------------------------------------- 5. orientation dependence
+class _OnBaseLaw(InterfaceLaw):
+    """A law that modifies a ``base`` law: where it was fitted and whether it acts come from the base."""
+
+    @property
+    def fitted_rate_range(self):
+        return self.base.fitted_rate_range
+
+    @property
+    def fitted_pressure_range(self):
+        return self.base.fitted_pressure_range
+
+    def is_active(self) -> bool:
+        return self.base.is_active()
+
+
 @dataclass(frozen=True)
-class OrientationDependent(InterfaceLaw):
+class OrientationDependent(_OnBaseLaw):
     """A law whose critical stress depends on the relative fibre angle across the interface.
 
         tau = f(dtheta) * tau_base
@@ -614,19 +629,8 @@ class OrientationDependent(InterfaceLaw):
             object.__setattr__(self, "normal_pressure", self.base.normal_pressure)
 
     @property
-    def fitted_rate_range(self):
-        return self.base.fitted_rate_range
-
-    @property
-    def fitted_pressure_range(self):
-        return self.base.fitted_pressure_range
-
-    @property
     def contact_range_mm(self):
         return self.base.contact_range_mm
-
-    def is_active(self) -> bool:
-        return self.base.is_active()
 
     def factor_np(self, dtheta_deg):
         d = np.abs(np.asarray(dtheta_deg, float)) % self.period_deg
@@ -662,7 +666,7 @@ class OrientationDependent(InterfaceLaw):
 
 # ----------------------------------------------------------------------------- 6. adhesion / tack
 @dataclass(frozen=True)
-class Tack(InterfaceLaw):
+class Tack(_OnBaseLaw):
     """Adhesion/tack: tension across the interface up to a strength, then debonding.
 
     Normal traction (p > 0 compression, p < 0 tension), g = g_eff:
@@ -700,19 +704,8 @@ class Tack(InterfaceLaw):
             raise ValueError("the bonded range strength/stiffness must be smaller than the opening")
 
     @property
-    def fitted_rate_range(self):
-        return self.base.fitted_rate_range
-
-    @property
-    def fitted_pressure_range(self):
-        return self.base.fitted_pressure_range
-
-    @property
     def contact_range_mm(self):
         return self.opening_mm
-
-    def is_active(self) -> bool:
-        return self.base.is_active()
 
     def _g1(self, k_n):
         k_a = k_n if self.stiffness_N_mm3 is None else self.stiffness_N_mm3
