@@ -101,3 +101,34 @@ def test_interrupted_explicit_run_stops_with_a_checkpoint_and_resumes(tmp_path, 
     assert s2["explicit"]["steps"] == s1["explicit"]["steps"]
     assert rel < 1e-10, rel
     assert status(out)["status"] == "complete"
+
+
+# a UD ply with viscous bending (the placeholders of drape_fenicsx.materials_ud): its moments
+# depend on the curvature of the last step, which a resumed run must have again
+UD_VISCOUS_BENDING = {
+    "materials.ud": {"type": "ud", "fibre_tension": {"stiffness_N_per_mm": 2000.0, "compression_factor": 0.01},
+                     "transverse_stiffness_N_per_mm": 2.0, "shear": {"polynomial_N_per_mm": [0.05]},
+                     "bending": {"D1_Nmm": 2.0, "D2_Nmm": 0.2, "viscosity_Nmm_s": 1.0}},
+    "plies.ply0.material": "ud", "plies.ply0.fibre_angles_deg": [0.0]}
+
+
+def test_resumed_explicit_run_with_rate_dependent_bending_ends_at_the_uninterrupted_state(tmp_path):
+    from test_faults import run_interrupted
+
+    def case(name):
+        return write_case(tmp_path / f"{name}.toml", tmp_path / name, element=12.0, stroke=12.0, checkpoint_every=2,
+                          solver=EXPLICIT, changes=UD_VISCOUS_BENDING)
+
+    r = run(1, WORKER, str(case("ref")), str(tmp_path / "ref.npz"), timeout=400)
+    assert r.returncode == 0, r.stderr[-3000:]
+    code, _, stderr = run_interrupted(1, case("stopped"), tmp_path / "stopped", signal.SIGTERM, after_rows=3,
+                                      timeout=300)
+    assert code == 128 + signal.SIGTERM, (code, stderr[-3000:])
+    r = run(1, WORKER, str(tmp_path / "stopped.toml"), str(tmp_path / "res.npz"), "--resume", timeout=400)
+    assert r.returncode == 0, r.stderr[-3000:]
+    (k1, u1, s1), (k2, u2, s2) = final_state(tmp_path / "ref.npz"), final_state(tmp_path / "res.npz")
+    np.testing.assert_array_equal(k1, k2)
+    rel = np.abs(u1 - u2).max() / np.abs(u1).max()
+    print(f"explicit, UD with viscous bending: resumed vs uninterrupted max |du|/max|u| = {rel:.3e}")
+    assert s2["resumed_from"] is not None and s2["explicit"]["steps"] == s1["explicit"]["steps"]
+    assert rel < 1e-10, rel

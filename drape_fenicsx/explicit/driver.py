@@ -162,12 +162,13 @@ class ExplicitDriver:
         return self.dt_stable
 
     # ------------------------------------------------------------------ stepping
-    def _tools_at(self, t):
+    def _tools_at(self, t, dt=None):
+        """Tool travels and target forces at time t, reached by a step of length dt."""
         for tt in self.model.tool_terms:
             if tt.tool.control == "displacement":
                 tt.s.value = tt.tool.travel_at(t)
             tt.target_force = tt.tool.force_at(t)
-        self.forces.start_step(t, self.dt_prev or 0.0)
+        self.forces.start_step(t, (self.dt_prev or 0.0) if dt is None else dt)
 
     def start(self):
         """Initial state: at rest, u_{-1} = u_0 (call once, before the first step)."""
@@ -211,7 +212,7 @@ class ExplicitDriver:
             v_new[nodes[own], comp] = (u_new[nodes[own], comp] - self.u[nodes[own], comp]) / dt
         s_n = [float(tt.s.value) for tt in m.tool_terms]
         s_prev = [float(tt.s_prev.value) for tt in m.tool_terms]
-        self._tools_at(t_new)
+        self._tools_at(t_new, dt)
         self._book_work(R, u_new, v_new, dt_avg, s_n, s_prev)
         # advance
         self.u_prev[:] = self.u
@@ -310,6 +311,10 @@ class ExplicitDriver:
         st.scalars["timings"] = dict(self.timings)
         st.scalars["time_step_safety"] = self.settings.time_step_safety
         st.nodal["velocity_half_step"] = (self.model.ply.V, self.v)
+        b = self.forces.bending
+        if b is not None:  # a rate-dependent bending law needs the curvature of the last step
+            st.nodal["bending_curvature_last_step"] = (self.model.ply.V, b.kappa_prev)
+            st.scalars["bending_last_step_s"] = b.dt
         return st
 
     def restore(self, state):
@@ -319,6 +324,10 @@ class ExplicitDriver:
         self.timings.update(state.scalars["timings"])
         self.settings.time_step_safety = state.scalars["time_step_safety"]
         self.v[:] = np.asarray(state.nodal["velocity_half_step"][1]).reshape(-1, 3)
+        b = self.forces.bending
+        if b is not None and "bending_curvature_last_step" in state.nodal:
+            b.kappa_prev = np.asarray(state.nodal["bending_curvature_last_step"][1]).reshape(-1, 3).copy()
+            b.dt = state.scalars["bending_last_step_s"]
         self._started = True
         if self.forces.ply_contact is not None:
             self.forces.ply_contact.start(self.u_prev)
@@ -327,11 +336,15 @@ class ExplicitDriver:
     def snapshot(self):
         """In-memory copy of the state (to return to after an instability)."""
         tools = [(float(tt.s.value), float(tt.s_prev.value)) for tt in self.model.tool_terms]
+        b = self.forces.bending
+        bending = None if b is None else (b.kappa_prev.copy(), b.dt)
         return (self.u.copy(), self.u_prev.copy(), self.v.copy(), {k: getattr(self, k) for k in self._SCALARS},
-                dict(self.work), tools)
+                dict(self.work), tools, bending)
 
     def restore_snapshot(self, snap):
-        u, up, v, scalars, work, tools = snap
+        u, up, v, scalars, work, tools, bending = snap
+        if bending is not None:
+            self.forces.bending.kappa_prev, self.forces.bending.dt = bending[0].copy(), bending[1]
         self.u[:] = u
         self.u_prev[:] = up
         self.v[:] = v
