@@ -124,6 +124,7 @@ class FormingModel:
         if self.pressure_term is not None:
             terms.append(self.pressure_term)
         self.bending = None
+        self.clamp_tag = clamp_tag  # (the explicit driver finds the clamped edges by it)
         bend_law, D = ply.bending_law_and_D()
         if bending and bend_law is not None:
             clamp_ds = None

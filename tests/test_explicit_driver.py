@@ -121,6 +121,50 @@ def test_dropped_ply_comes_to_rest_at_the_penalty_penetration():
     assert drv.kinetic_energy() < 1e-6 * rho * 9810.0 * 2400.0 * 0.3  # rest: KE << the drop energy
 
 
+def test_damped_clamped_cantilever_settles_at_the_implicit_equilibrium():
+    """A 40 x 10 mm strip clamped at x = 0 (displacements and rotation held: the bending clamp)
+    hangs under its own weight; with mass-proportional damping at the first mode's critical
+    value the explicit run comes to rest at the static state of the implicit cantilever test
+    (the same discrete energy), tip deflection within 1e-6 (measured: 3e-13 after 22,000 steps;
+    3.76 mm, a moderately large deflection)."""
+    from drape_fenicsx.characterisation.cantilever import CantileverTest
+    from drape_fenicsx.meshes.blank import BOUNDARY_TAGS, structured_rectangle
+    from drape_fenicsx.model import DirichletCondition
+    from drape_fenicsx.ply import Ply
+    from drape_fenicsx.units import STANDARD_GRAVITY_MM_S2
+
+    comm = MPI.COMM_WORLD
+    L, b, aw, h, D = 40.0, 10.0, 600.0, 5.0, 0.5
+    # soft fibres (2 N/mm, the strip hardly stretches) keep the stable step large
+    mat = WovenFabric((FibreTension(2.0), FibreTension(2.0)), ShearLaw((0.05,)), bending=OrthotropicBending(D, D))
+    implicit = CantileverTest(mat, L, b, aw, thickness_mm=1.0, element_size_mm=h, increments=8, comm=comm).run()
+
+    mesh, tags = structured_rectangle(comm, L, b, int(L / h), int(b / h), center=(0.5 * L, 0.5 * b))
+    ply = Ply(mesh, mat, 1.0, (0.0, 90.0), areal_weight_g_m2=aw, facet_tags=tags, name="strip")
+    clamp = DirichletCondition(lambda x: np.abs(x[0]) < 1e-9 * L, (0, 1, 2), name="clamp")
+    rho = aw * 1e-12  # t/mm^2
+    omega1 = 3.516 * math.sqrt(D / (rho * L**4))  # first mode of the linear cantilever
+    model = FormingModel(ply, [], gravity=(0.0, 0.0, -STANDARD_GRAVITY_MM_S2), dirichlet=[clamp],
+                         damping=2.0 * omega1 * rho, mass_scaling=0.0, clamp_tag=BOUNDARY_TAGS["left"])
+    drv = ExplicitDriver(model, ExplicitSettings(mass_scaling=1.0))
+    assert drv.forces.bending.clamped
+    drv.start()
+    while drv.time < 8 * 2 * math.pi / omega1:
+        drv.step(drv.dt_stable)
+    n = drv.layout.n_owned
+    tip = np.abs(ply.reference_points()[:n, 0] - L) < 1e-9
+    z = comm.allreduce(float(drv.u[:n][tip, 2].sum()), op=MPI.SUM) / comm.allreduce(int(tip.sum()), op=MPI.SUM)
+    print(f"cantilever tip: explicit {-z:.12g} mm, implicit {implicit.tip_deflection_mm[-1]:.12g} mm, "
+          f"{drv.steps} steps")
+    assert -z == pytest.approx(implicit.tip_deflection_mm[-1], rel=1e-6)
+    assert implicit.tip_deflection_mm[-1] > 3.0  # beyond the small-deflection range of the strip
+
+
+@pytest.mark.mpi
+def test_damped_clamped_cantilever_on_two_ranks():
+    test_damped_clamped_cantilever_settles_at_the_implicit_equilibrium()
+
+
 def _hemisphere(element_mm, scheme, tmp, ms=2000.0):
     case = load_case(REPO / "demos" / "hemisphere.toml").updated({
         "mesh.element_size_mm": element_mm, "solver.scheme": scheme,

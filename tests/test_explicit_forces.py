@@ -195,3 +195,50 @@ def test_explicit_forces_on_two_ranks(deformed):
     test_total_equals_the_implicit_residual_without_inertia(deformed)
     test_membrane_kernel_equals_the_ufl_residual(deformed)
     test_bending_equals_the_ufl_residual(deformed)
+
+
+@pytest.fixture(scope="module")
+def clamped():
+    """A strip clamped at x = 0 (rotation held: the ``ds`` term of the bending pairing), bent,
+    twisted and lifted at the clamp so that the clamped edges carry a normal jump."""
+    from drape_fenicsx.meshes.blank import BOUNDARY_TAGS, structured_rectangle
+    from drape_fenicsx.ply import Ply
+
+    comm = MPI.COMM_WORLD
+    mesh, tags = structured_rectangle(comm, 100.0, 30.0, 10, 3, center=(50.0, 15.0))
+    mat = WovenFabric((FibreTension(800.0), FibreTension(900.0)), ShearLaw((0.02,)),
+                      bending=OrthotropicBending(3.0, 2.0))
+    ply = Ply(mesh, mat, 1.0, (0.0, 90.0), areal_weight_g_m2=600.0, facet_tags=tags, name="strip")
+    model = FormingModel(ply, [], gravity=None, damping=0.0, clamp_tag=BOUNDARY_TAGS["left"])
+    X = ply.reference_points()
+    u = np.zeros_like(X)
+    u[:, 2] = -4e-4 * X[:, 0] ** 2 + 0.02 * X[:, 0] * (X[:, 1] - 15.0) / 15.0 + 0.3 * np.sin(X[:, 1] / 6.0)
+    u[:, 0] = 0.01 * X[:, 1]
+    ply.u.x.array[:] = u.ravel()
+    ply.u.x.scatter_forward()
+    forces = ExplicitForces(model)
+    forces.evaluate()
+    return model, forces
+
+
+def test_clamped_bending_equals_the_ufl_residual(clamped):
+    model, forces = clamped
+    lay = forces.layout
+    assert forces.bending.clamped
+    model.bending.update()
+    np.testing.assert_allclose(forces.bending.kappa[: lay.n_owned],
+                               model.bending.kappa.x.array.reshape(-1, 3)[: lay.n_owned], rtol=0, atol=1e-14)
+    E = np.zeros((lay.n_local, 3))
+    forces.bending.add_force(E)
+    lay.add_ghosts_to_owners(E)
+    _check("clamped bending", E[: lay.n_owned], _assembled(model.bending.residual, lay), model.comm)
+    # the clamp matters here: without its edges the pairing differs at the clamped nodes
+    X = model.ply.reference_points()[: lay.n_owned]
+    at_clamp = np.abs(X[:, 0]) < 1e-9
+    k = model.comm.allreduce(float(np.abs(forces.bending.kappa[: lay.n_owned][at_clamp]).max(initial=0.0)), op=MPI.MAX)
+    assert k > 1e-4, k
+
+
+@pytest.mark.mpi
+def test_clamped_bending_on_two_ranks(clamped):
+    test_clamped_bending_equals_the_ufl_residual(clamped)

@@ -17,7 +17,9 @@ and M the sum of the moments of the two edge nodes, Phi_e = sum_a beta_a s_a and
 
 and the nodal force f_j = sum_cells sum_a dPhi/dg_a dpsi_j/dX_a. Edges are those owned by
 the rank (as DOLFINx integrates interior facets), ghost contributions are added to their
-owners. ``tests/test_explicit_forces.py`` checks h and R against the UFL forms of
+owners. A clamped boundary edge (rotation held) pairs its cell with the clamp plane: the
+same formulas with a fixed virtual cell on the '-' side, g_1 = e_x, g_2 = e_y, n = e_z (the
+``ds`` term of ``curvature_pairing``), which takes no force. ``tests/test_explicit_forces.py`` checks h and R against the UFL forms of
 ``BendingOperator`` to round-off.
 """
 
@@ -35,9 +37,10 @@ class NumpyBending:
         law: bending law with ``evaluate(kappa, D, kappa_prev=, dt=) -> (W, mu, H)``.
         D: Voigt stiffness per local node (n_local, 3, 3) or one (3, 3).
         X: reference coordinates of the local nodes (n_local, 3) (z ignored).
+        clamped_facets: local indices of the clamped boundary facets (edges), or None.
     """
 
-    def __init__(self, layout, law, D, X):
+    def __init__(self, layout, law, D, X, clamped_facets=None):
         self.layout = layout
         self.law = law
         n = layout.n_local
@@ -61,6 +64,13 @@ class NumpyBending:
         counts = np.diff(off)[:n_facets_owned]
         interior = np.flatnonzero(counts == 2)
         fc = np.asarray(f2c.array)[off[interior][:, None] + np.arange(2)]  # (ne, 2) cells
+        self.clamped = clamped_facets is not None
+        if self.clamped:  # owned boundary edges, paired with the virtual clamp cell n_cells
+            cf = np.asarray(clamped_facets, dtype=np.int64)
+            cf = cf[cf < n_facets_owned]
+            cf = cf[np.diff(off)[cf] == 1]
+            cc = np.column_stack([np.asarray(f2c.array)[off[cf]], np.full(cf.size, n_cells)])
+            interior, fc = np.concatenate([interior, cf]), np.concatenate([fc, cc])
         fv_off = np.asarray(f2v.offsets)
         fv = np.asarray(f2v.array)[fv_off[interior][:, None] + np.arange(2)]
         self.edge_nodes = vnode[fv]  # (ne, 2)
@@ -94,6 +104,10 @@ class NumpyBending:
     def curvatures(self, x):
         """Nodal curvatures (n_local, 3) at the nodal positions x (n_local, 3); ghosts updated."""
         self._frames = _cell_frames(self.layout.cell_nodes, self.grad_N, x)
+        if self.clamped:  # the virtual clamp cell: the reference frame, normal +z
+            g1, g2, n, J = self._frames
+            self._frames = (np.vstack([g1, [1.0, 0.0, 0.0]]), np.vstack([g2, [0.0, 1.0, 0.0]]),
+                            np.vstack([n, [0.0, 0.0, 1.0]]), np.append(J, 1.0))
         h = np.zeros((self.layout.n_local, 3))
         _edge_pairing(self.edge_nodes, self.edge_cells, self.nu, self.edge_length, *self._frames, h)
         self.layout.add_ghosts_to_owners(h)
@@ -113,7 +127,7 @@ class NumpyBending:
     def add_force(self, f):
         """f += R (n_local, 3) of the last ``update``; contributions to ghost rows are left in
         the ghost rows (the caller adds them to their owners)."""
-        G = np.zeros((self._n_cells, 3, 2))
+        G = np.zeros((self._n_cells + int(self.clamped), 3, 2))  # (the clamp cell's row is dropped)
         _edge_force(self.edge_nodes, self.edge_cells, self.nu, self.edge_length, *self._frames, self.mu, G)
         _cell_force(self.layout.cell_nodes, self.grad_N, G, f)
 

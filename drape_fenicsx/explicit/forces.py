@@ -61,8 +61,6 @@ class ExplicitForces:
     def __init__(self, model, screening_margin_mm=0.25, repair_fraction=0.1):
         self.model = model
         ply = model.ply
-        if model.bending is not None and model.bending.clamp_ds is not None:
-            raise NotImplementedError("clamped edges (bending clamp) are not supported by the explicit driver")
         self.layout = lay = NodalLayout(ply.V, model.jit_options)
         self.X = ply.reference_points()
         jit = model.jit_options
@@ -81,7 +79,10 @@ class ExplicitForces:
         self.bending = None
         if model.bending is not None:
             b = model.bending
-            self.bending = NumpyBending(lay, b.law, b.D, self.X)
+            clamped = None
+            if b.clamp_ds is not None:  # edges whose rotation is held (normal kept at +z)
+                clamped = np.asarray(ply.facet_tags.find(model.clamp_tag), dtype=np.int64)
+            self.bending = NumpyBending(lay, b.law, b.D, self.X, clamped_facets=clamped)
         self.ply_contact = None
         if model.ply_contact is not None:
             self.ply_contact = ExplicitPlyContact(model.ply_contact, lay, self.X, repair_fraction=repair_fraction)
