@@ -107,8 +107,8 @@ def test_membrane_kernel_equals_the_ufl_residual(deformed):
     _check("membrane", E[: lay.n_owned], ref, model.comm)
 
 
-def test_bending_equals_the_ufl_residual(deformed):
-    model, forces = deformed
+def _check_bending(name, model, forces):
+    """Nodal curvatures and bending forces of the kernel against the UFL bending operator."""
     lay = forces.layout
     model.bending.update()
     np.testing.assert_allclose(forces.bending.kappa[: lay.n_owned],
@@ -116,7 +116,11 @@ def test_bending_equals_the_ufl_residual(deformed):
     E = np.zeros((lay.n_local, 3))
     forces.bending.add_force(E)
     lay.add_ghosts_to_owners(E)
-    _check("bending", E[: lay.n_owned], _assembled(model.bending.residual, lay), model.comm)
+    _check(name, E[: lay.n_owned], _assembled(model.bending.residual, lay), model.comm)
+
+
+def test_bending_equals_the_ufl_residual(deformed):
+    _check_bending("bending", *deformed)
 
 
 @pytest.mark.parametrize("tool", ["punch", "die", "holder"])
@@ -225,13 +229,7 @@ def test_clamped_bending_equals_the_ufl_residual(clamped):
     model, forces = clamped
     lay = forces.layout
     assert forces.bending.clamped
-    model.bending.update()
-    np.testing.assert_allclose(forces.bending.kappa[: lay.n_owned],
-                               model.bending.kappa.x.array.reshape(-1, 3)[: lay.n_owned], rtol=0, atol=1e-14)
-    E = np.zeros((lay.n_local, 3))
-    forces.bending.add_force(E)
-    lay.add_ghosts_to_owners(E)
-    _check("clamped bending", E[: lay.n_owned], _assembled(model.bending.residual, lay), model.comm)
+    _check_bending("clamped bending", model, forces)
     # the clamp matters here: without its edges the pairing differs at the clamped nodes
     X = model.ply.reference_points()[: lay.n_owned]
     at_clamp = np.abs(X[:, 0]) < 1e-9
