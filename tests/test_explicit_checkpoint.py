@@ -55,6 +55,21 @@ def test_explicit_one_and_two_ranks_agree(reference):
     assert s1["max_shear_angle_deg"] == pytest.approx(s2["max_shear_angle_deg"], abs=0.02)
 
 
+def _resumed_equals_uninterrupted(ranks, case, tmp_path, reference_npz, label):
+    """``drape run --resume`` of ``case`` ends at the state of ``reference_npz`` (the same partition
+    repeats the same arithmetic: 1e-10) after as many steps; returns the resumed summary."""
+    r = run(ranks, WORKER, str(case), str(tmp_path / "res.npz"), "--resume", timeout=400)
+    assert r.returncode == 0, r.stderr[-3000:]
+    (k1, u1, s1), (k2, u2, s2) = final_state(reference_npz), final_state(tmp_path / "res.npz")
+    np.testing.assert_array_equal(k1, k2)
+    rel = np.abs(u1 - u2).max() / np.abs(u1).max()
+    print(f"explicit, {label}: resumed vs uninterrupted max |du|/max|u| = {rel:.3e}")
+    assert s2["resumed_from"] is not None
+    assert s2["explicit"]["steps"] == s1["explicit"]["steps"]
+    assert rel < 1e-10, rel
+    return s2
+
+
 @pytest.mark.parametrize("ranks", [1, 2])
 def test_killed_explicit_run_resumes_to_the_uninterrupted_state(tmp_path, ranks, reference):
     case = _case(tmp_path, "killed")
@@ -63,16 +78,8 @@ def test_killed_explicit_run_resumes_to_the_uninterrupted_state(tmp_path, ranks,
     assert json.loads((out / "status.json").read_text())["status"] == "running"
     assert not (out / "summary.json").exists()
 
-    r = run(ranks, WORKER, str(case), str(tmp_path / "res.npz"), "--resume", timeout=400)
-    assert r.returncode == 0, r.stderr[-3000:]
-    k1, u1, s1 = final_state(reference[ranks])
-    k2, u2, s2 = final_state(tmp_path / "res.npz")
-    np.testing.assert_array_equal(k1, k2)
-    rel = np.abs(u1 - u2).max() / np.abs(u1).max()
-    print(f"explicit, {ranks} rank(s): resumed vs uninterrupted max |du|/max|u| = {rel:.3e}")
+    s2 = _resumed_equals_uninterrupted(ranks, case, tmp_path, reference[ranks], f"{ranks} rank(s), SIGKILL")
     assert s2["resumed_from"]["increment"] >= 4
-    assert s2["explicit"]["steps"] == s1["explicit"]["steps"]
-    assert rel < 1e-10, rel
     assert json.loads((out / "status.json").read_text())["status"] == "complete"
 
 
@@ -90,16 +97,8 @@ def test_interrupted_explicit_run_stops_with_a_checkpoint_and_resumes(tmp_path, 
     assert st["status"] == "interrupted" and st["signal"] == signal.Signals(sig).name, st
     assert (out / "checkpoints").is_dir() and not (out / "summary.json").exists()
 
-    r = run(ranks, WORKER, str(case), str(tmp_path / "res.npz"), "--resume", timeout=400)
-    assert r.returncode == 0, r.stderr[-3000:]
-    k1, u1, s1 = final_state(reference[ranks])
-    k2, u2, s2 = final_state(tmp_path / "res.npz")
-    np.testing.assert_array_equal(k1, k2)
-    rel = np.abs(u1 - u2).max() / np.abs(u1).max()
-    print(f"explicit, {ranks} rank(s), {signal.Signals(sig).name}: resumed vs uninterrupted max |du|/max|u| = {rel:.3e}")
-    assert s2["resumed_from"] is not None
-    assert s2["explicit"]["steps"] == s1["explicit"]["steps"]
-    assert rel < 1e-10, rel
+    _resumed_equals_uninterrupted(ranks, case, tmp_path, reference[ranks],
+                                  f"{ranks} rank(s), {signal.Signals(sig).name}")
     assert status(out)["status"] == "complete"
 
 
@@ -124,11 +123,5 @@ def test_resumed_explicit_run_with_rate_dependent_bending_ends_at_the_uninterrup
     code, _, stderr = run_interrupted(1, case("stopped"), tmp_path / "stopped", signal.SIGTERM, after_rows=3,
                                       timeout=300)
     assert code == 128 + signal.SIGTERM, (code, stderr[-3000:])
-    r = run(1, WORKER, str(tmp_path / "stopped.toml"), str(tmp_path / "res.npz"), "--resume", timeout=400)
-    assert r.returncode == 0, r.stderr[-3000:]
-    (k1, u1, s1), (k2, u2, s2) = final_state(tmp_path / "ref.npz"), final_state(tmp_path / "res.npz")
-    np.testing.assert_array_equal(k1, k2)
-    rel = np.abs(u1 - u2).max() / np.abs(u1).max()
-    print(f"explicit, UD with viscous bending: resumed vs uninterrupted max |du|/max|u| = {rel:.3e}")
-    assert s2["resumed_from"] is not None and s2["explicit"]["steps"] == s1["explicit"]["steps"]
-    assert rel < 1e-10, rel
+    _resumed_equals_uninterrupted(1, tmp_path / "stopped.toml", tmp_path, tmp_path / "ref.npz",
+                                  "UD with viscous bending")
