@@ -115,7 +115,7 @@ def main():
         done = sorted((r for r in series if r["status"] == "complete"), key=lambda r: r["dofs"])
         if len(done) > 1:
             pw = fitted_exponent([r["dofs"] for r in done], [r["wall_stepping_s"] for r in done])
-            print(f"\nmesh series (explicit, 2 ranks): " + ", ".join(
+            print("\nmesh series (explicit, 2 ranks): " + ", ".join(
                 f"{r['element_size_mm']:g} mm {r['dofs']} DOFs {r['wall_stepping_s']:.1f} s" for r in done))
             print(f"fitted exponent: stepping wall ~ DOFs^{pw:.2f} (target <= 1.5)")
             entries.append({"run": "series fit", "status": "complete", "exponent": pw, "ranks": 2,

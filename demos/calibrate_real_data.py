@@ -41,7 +41,6 @@
 # N mm/mm (= N).
 
 # +
-import json
 import math
 import os
 import subprocess

@@ -48,7 +48,6 @@ import ufl
 from ufl.core.expr import Expr
 from dolfinx import fem
 from dolfinx.fem import petsc as fem_petsc
-from mpi4py import MPI
 from petsc4py import PETSc
 from scipy.spatial import cKDTree
 

@@ -1,12 +1,7 @@
-"""The explicit driver: energy conservation, stable step, contact at rest, agreement with the
-implicit reference, 1 vs 2 ranks, and resume after a kill."""
+"""The explicit driver: energy conservation, stable step, contact at rest, a clamped cantilever
+at rest, agreement with the implicit reference (partitions and restarts: ``test_explicit_checkpoint``)."""
 
 import math
-import os
-import signal
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
@@ -115,7 +110,6 @@ def test_dropped_ply_comes_to_rest_at_the_penalty_penetration():
     k_n = model.tool_terms[0].k_n
     rho = 700.0e-9 * 1e-3 * 1e-0  # 700 g/m^2 in t/mm^2
     expected = rho * 9810.0 / k_n
-    n = drv.layout.n_owned
     gap = model.nodal_gaps()[0]
     assert np.median(-gap) == pytest.approx(expected, rel=0.02)
     assert drv.kinetic_energy() < 1e-6 * rho * 9810.0 * 2400.0 * 0.3  # rest: KE << the drop energy

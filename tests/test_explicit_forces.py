@@ -148,7 +148,6 @@ def test_force_control_density_equals_the_ufl_form(deformed):
 
 
 def test_ply_contact_equals_its_assembled_residual(deformed):
-    from petsc4py import PETSc
     from dolfinx.fem import petsc as fem_petsc
 
     model, forces = deformed

@@ -28,7 +28,6 @@ and the overhang (clamp) length.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 

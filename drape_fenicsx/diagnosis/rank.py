@@ -39,7 +39,7 @@ tell them apart, and the verdict names both instead of picking one.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
