@@ -284,6 +284,50 @@ def _bend_and_slide(model, kappa_end, slide_end, steps=24):
     return top[: lv.n_nodes]
 
 
+def test_explicit_driver_accumulates_the_interply_slip_over_its_pairing_periods():
+    """The explicit ply contact books the slip path per pairing period: the top patch slid 3 mm
+    in 30 steps (re-paired every 4 steps, booked at 3 mm) and back gives accumulated 3 then
+    6 mm, net 3 then 0 mm, as the increments of the implicit contact do; booking twice adds
+    nothing."""
+    from drape_fenicsx.explicit.forces import ExplicitForces
+
+    model = _stack(MPI.COMM_WORLD, top_outline=rectangle_outline(20.0, 10.0))
+    lam = model.ply
+    topn = lam.node_layer == 1
+    u = lam.u.x.array.reshape(-1, 3)
+    u[topn, 2] = -1e-3  # pressed onto the bottom ply: in contact
+    lam.u_prev.x.array[:] = lam.u.x.array
+    lam.u.x.scatter_forward()
+    lam.u_prev.x.scatter_forward()
+    forces = ExplicitForces(model)
+    epc = forces.ply_contact
+    epc.start(u.copy())
+    lv = layers_of(model)
+    top = lv.owned_nodes(1)
+    for k, x in enumerate(list(np.linspace(0.1, 3.0, 30)) + list(np.linspace(2.9, 0.0, 30))):
+        u[topn, 0] = x
+        lam.u.x.scatter_forward()
+        forces.evaluate()
+        if k % 4 == 3:
+            epc.request_pairing()
+        if k == 29:
+            epc.sync_slip()
+            s = pp.interply_slip(model)
+            np.testing.assert_allclose(_owned(s.accumulated, lv, "node")[top], 3.0, rtol=1e-9)
+            np.testing.assert_allclose(_owned(s.net, lv, "node")[top], 3.0, rtol=1e-9)
+    epc.sync_slip()
+    s = pp.interply_slip(model)
+    np.testing.assert_allclose(_owned(s.accumulated, lv, "node")[top], 6.0, rtol=1e-9)
+    np.testing.assert_allclose(_owned(s.net, lv, "node")[top], 0.0, atol=1e-9)
+    epc.sync_slip()  # idempotent
+    np.testing.assert_allclose(_owned(pp.interply_slip(model).accumulated, lv, "node")[top], 6.0, rtol=1e-9)
+
+
+@pytest.mark.mpi
+def test_explicit_slip_accumulation_on_two_ranks():
+    test_explicit_driver_accumulates_the_interply_slip_over_its_pairing_periods()
+
+
 @pytest.mark.parametrize("slide", [0.0, 1.0])
 def test_slip_of_a_bending_stack_accumulated_at_least_net(slide):
     """Two plies bent over R = 20 mm (the normal turns by up to 1 rad at the strip ends) while

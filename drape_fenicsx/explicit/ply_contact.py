@@ -8,7 +8,10 @@ are taken over the last step, the master triangle of the previous step (P0) give
 
 Pairing (closest master triangle of the nearest lower ply, KD-tree) is refreshed when the
 largest nodal motion since the last pairing reaches ``repair_fraction`` of the element size,
-and at least every ``repair_every`` steps. Each rank exchanges with the others, once per step,
+and at least every ``repair_every`` steps. The accumulated inter-ply slip (``PlyContact.
+slip_accumulated``, the path of the slave's projection over its master) is added up over these
+pairing periods as chords |sum_j (xi_j - xi0_j) x_j| from the projection xi0 at the pairing or
+the last booking, booked before each new pairing and before outputs (``sync_slip``). Each rank exchanges with the others, once per step,
 only the positions of the master nodes its slaves need and the reactions on them.
 """
 
@@ -46,10 +49,22 @@ class ExplicitPlyContact:
         """Before the first step (and after a restore): pair at the state u_local (u_{n-1})."""
         self._u_prev_local = u_local.copy()
         self._pair_now = True
+        self._xi_start = None  # (no slip period open: the restored accumulated slip is complete)
 
     def request_pairing(self):
-        """Pair again before the next evaluation."""
+        """Pair again before the next evaluation (the slip of the period so far is booked)."""
+        self.sync_slip()
         self._pair_now = True
+
+    def sync_slip(self):
+        """Add the slip since the last booking to ``pc.slip_accumulated`` (up to the last
+        evaluation) and start the next chord there: the path is a sum of chords, so it only grows."""
+        if getattr(self, "_xi_start", None) is None or getattr(self, "xi", None) is None:
+            return
+        Xc = self.Xc_prev  # master positions at the last evaluation
+        step = np.einsum("nj,njk->nk", self.xi - self._xi_start, Xc[self.tri_c])
+        self.pc.slip_accumulated[self.slaves] += np.linalg.norm(step, axis=1) * self.pc.active.x.array[self.slaves]
+        self._xi_start = self.xi.copy()
 
     def note_motion(self, node_motion_max: float):
         """This rank's largest nodal motion of a step (mm)."""
@@ -63,6 +78,7 @@ class ExplicitPlyContact:
     # ------------------------------------------------------------------ pairing and exchange
     def _pair(self, u_prev_local):
         """Pair at the positions u_prev_local (the previous step) and build the exchange."""
+        self.sync_slip()
         pc = self.pc
         n = self.layout.n_owned
         u_prev = pc.lam.u_prev.x.array.reshape(-1, 3)
@@ -90,6 +106,9 @@ class ExplicitPlyContact:
         self._counts_in = np.array([3 * c.size for c in self._recv_c], dtype=np.int64)  # gather: received
         self._counts_out = np.array([3 * c.size for c in self._send_local], dtype=np.int64)  # gather: sent
         self.Xc_prev = self._gather(self.X + u_prev_local)
+        # the projection at the pairing: the start of this slip period
+        self._xi_start = _project(self.X + u_prev_local, self.Xc_prev, self.Xc_prev, self.slaves, self.tri_c)[0]
+        self.xi = None
         self._moved = 0.0
         self._steps = 0
         self._pair_now = False

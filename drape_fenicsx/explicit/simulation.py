@@ -125,6 +125,11 @@ class ExplicitSimulation(Simulation):
             self.equilibrium_report = self.equilibrium.final_check(self)
             self.write_fields()
 
+    def write_fields(self):
+        if self.driver.forces.ply_contact is not None:  # the accumulated slip up to now
+            self.driver.forces.ply_contact.sync_slip()
+        super().write_fields()
+
     def write_checkpoint(self, wall0):
         self.driver.refresh()  # re-pair and re-screen here, as a resumed run does
         return super().write_checkpoint(wall0)
