@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from drape_fenicsx.output import _pid_alive
+
 REPO = Path(__file__).resolve().parents[1]
 PY = str(REPO / ".venv" / "bin" / "python") if (REPO / ".venv" / "bin" / "python").exists() else sys.executable
 MPIRUN = str(REPO / ".venv" / "bin" / "mpirun")
@@ -102,7 +104,7 @@ def run(ranks, *args, timeout=240):
 
 
 def run_killed(ranks, case: Path, out: Path, wait_for: Path, timeout=180):
-    """Start ``drape run``; SIGKILL the whole process group once ``wait_for`` exists."""
+    """Start ``drape run``; SIGKILL its whole process tree once ``wait_for`` exists."""
     p = subprocess.Popen(_cmd(ranks, "-m", "drape_fenicsx", "run", str(case), "--no-progress"), cwd=REPO, env=ENV,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     t0 = time.monotonic()
@@ -125,7 +127,7 @@ def run_killed(ranks, case: Path, out: Path, wait_for: Path, timeout=180):
                 pass
         p.wait(timeout=30)
         t1 = time.monotonic()
-        while any(_alive(pid) for pid in tree):
+        while any(_pid_alive(pid) for pid in tree):  # (as the folder lock judges it)
             assert time.monotonic() - t1 < 30, f"killed processes still alive: {sorted(tree)}"
             time.sleep(0.05)
     return p
@@ -150,14 +152,6 @@ def _descendants(pid: int) -> set[int]:
                 found.add(c)
                 todo.append(c)
     return found
-
-
-def _alive(pid: int) -> bool:
-    """Running (a zombie, dead but not yet reaped, counts as gone)."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def final_state(npz):

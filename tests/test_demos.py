@@ -9,7 +9,6 @@ nodes of each rank in its own order, so stacks differ slightly; single plies agr
 
 import json
 import math
-import os
 import re
 import subprocess
 from pathlib import Path
@@ -17,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from test_checkpoint import MPIRUN, PY, REPO
+from test_checkpoint import ENV, REPO, _cmd
 
 NUMBER = r"([-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)"
 
@@ -124,11 +123,8 @@ DEMOS = {
 
 
 def _run(demo: str, ranks: int, cwd: Path, timeout: float = 900) -> str:
-    cmd = [PY, str(REPO / "demos" / demo)]
-    if ranks > 1:
-        cmd = [MPIRUN, "-n", str(ranks), *cmd]
-    env = dict(os.environ, OMP_NUM_THREADS="1", PYVISTA_OFF_SCREEN="true", DRAPE_DEMO_QUICK="1")
-    p = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout, start_new_session=True)
+    p = subprocess.run(_cmd(ranks, str(REPO / "demos" / demo)), cwd=cwd, env=dict(ENV, DRAPE_DEMO_QUICK="1"),
+                       capture_output=True, text=True, timeout=timeout, start_new_session=True)
     assert p.returncode == 0, f"{demo} on {ranks} rank(s) failed:\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
     return p.stdout
 
@@ -153,11 +149,8 @@ def test_demo_on_one_and_two_ranks(demo, tmp_path):
 
 
 def _calibrate(case: str, ranks: int, out: Path) -> dict:
-    cmd = [PY, "-m", "drape_fenicsx", "calibrate", str(REPO / "demos" / case), "-o", str(out), "--quiet"]
-    if ranks > 1:
-        cmd = [MPIRUN, "-n", str(ranks), *cmd]
-    env = dict(os.environ, OMP_NUM_THREADS="1", PYVISTA_OFF_SCREEN="true")
-    p = subprocess.run(cmd, cwd=out.parent, env=env, capture_output=True, text=True, timeout=600,
+    cmd = _cmd(ranks, "-m", "drape_fenicsx", "calibrate", str(REPO / "demos" / case), "-o", str(out), "--quiet")
+    p = subprocess.run(cmd, cwd=out.parent, env=ENV, capture_output=True, text=True, timeout=600,
                        start_new_session=True)
     assert p.returncode == 0, f"{case} on {ranks} rank(s) failed:\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
     assert (out / "card.toml").is_file() and (out / "fit.png").is_file()

@@ -44,6 +44,8 @@ class ExplicitPlyContact:
         self.r0, self.r1 = imap.local_range
         self._owner_starts = np.array([r[0] for r in pc.ranges] + [pc.N])
         self.Xc_prev = None
+        self.xi = None  # projection of the paired slaves at the last evaluation
+        self._xi_start = None  # ... at the start of the open slip chord (None: no chord open)
 
     def start(self, u_local):
         """Before the first step (and after a restore): pair at the state u_local (u_{n-1})."""
@@ -59,7 +61,7 @@ class ExplicitPlyContact:
     def sync_slip(self):
         """Add the slip since the last booking to ``pc.slip_accumulated`` (up to the last
         evaluation) and start the next chord there: the path is a sum of chords, so it only grows."""
-        if getattr(self, "_xi_start", None) is None or getattr(self, "xi", None) is None:
+        if self._xi_start is None or self.xi is None:
             return
         Xc = self.Xc_prev  # master positions at the last evaluation
         step = np.einsum("nj,njk->nk", self.xi - self._xi_start, Xc[self.tri_c])
@@ -105,9 +107,10 @@ class ExplicitPlyContact:
         self._nc = needed.size
         self._counts_in = np.array([3 * c.size for c in self._recv_c], dtype=np.int64)  # gather: received
         self._counts_out = np.array([3 * c.size for c in self._send_local], dtype=np.int64)  # gather: sent
-        self.Xc_prev = self._gather(self.X + u_prev_local)
+        x0 = self.X + u_prev_local
+        self.Xc_prev = self._gather(x0)
         # the projection at the pairing: the start of this slip period
-        self._xi_start = _project(self.X + u_prev_local, self.Xc_prev, self.Xc_prev, self.slaves, self.tri_c)[0]
+        self._xi_start = _project(x0, self.Xc_prev, self.Xc_prev, self.slaves, self.tri_c)[0]
         self.xi = None
         self._moved = 0.0
         self._steps = 0
