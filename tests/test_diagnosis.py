@@ -77,8 +77,9 @@ def test_rate_effect_of_another_shape_named_by_its_signature(seed):
     assert v["adequacy_final"]["adequate"]  # on the fitted recordings
     e0, e1 = _heldout_error(d, truth)
     assert e1 < 0.5 * e0
-    if v["level"] == "partly":  # what is left is the held-out condition, and the verdict says so
-        assert "held-out recordings are still mispredicted" in v["message"]
+    if v["level"] == "partly":  # what is left is the held-out condition or the law, and the verdict says so
+        assert ("held-out recordings are still mispredicted" in v["message"]
+                or "no law of that shape" in v["message"]), v["message"]
     _bound_free(v)
 
 
@@ -115,6 +116,21 @@ def test_out_of_library_effects_are_not_reported_explained(test, cid, tmp_path):
     paths = write_report(d, tmp_path)
     assert "discrepancy" in paths["figures"] and Path(paths["figures"]["discrepancy"]).is_file()
     assert "Adequacy of the final model" in (tmp_path / "report.md").read_text()
+    _bound_free(v)
+
+
+def test_natural_curl_absorbed_by_a_flexible_bending_law_is_only_partly_explained():
+    """A natural curl (moment-free curvature, outside the library) at 5 % noise: the flexible
+    M(kappa) term fits it down to the noise, but no library law of nonlinear bending does, so the
+    verdict does not call it explained."""
+    _, _, d = _run("cantilever", "cant_natural_curl", noise=0.05, seed=3)
+    assert d.verdict["adequacy_final"]["adequate"]  # no misfit left: the level is set by the law
+    v = d.verdict
+    assert v["level"] in ("unexplained", "partly"), v["message"]
+    for f in v["findings"]:
+        if f["flexible"]:
+            assert not f["law"]["library_form_adequate"]
+            assert "no law of that shape" in v["message"], v["message"]
     _bound_free(v)
 
 
@@ -473,3 +489,33 @@ def test_forming_observables_two_ranks_match_serial():
     np.testing.assert_allclose(nearest_values(q, par["drawin_X"][:, :2], par["drawin_mm"]),
                                nearest_values(q, ser["drawin_X"][:, :2], ser["drawin_mm"]), atol=1e-5)
     assert par["cell_centres"].shape == ser["cell_centres"].shape
+
+
+def test_adequacy_combinations_are_calibrated_and_min_p_is_the_more_powerful():
+    """Null residuals of a straight-line fit on four curves: both combinations of the four adequacy
+    tests keep their level (alpha = 0.05), Holm's conservatively; a weak smooth misfit (a bump in
+    one curve) is found more often by the min-p combination than by Holm's bound."""
+    from drape_fenicsx.diagnosis.engine import adequacy
+
+    x = np.linspace(0.0, 1.0, 15)
+    obs = [Observation(f"c{k}", x, np.zeros(x.size), np.ones(x.size), conditions={"temperature_C": 20.0 + 20 * k})
+           for k in range(4)]
+    J = np.zeros((60, 8))  # an offset and a slope per curve
+    for k in range(4):
+        J[15 * k:15 * k + 15, 2 * k] = 1.0
+        J[15 * k:15 * k + 15, 2 * k + 1] = x
+    Q = np.linalg.qr(J)[0]
+    rng = np.random.default_rng(3)
+    bump = np.zeros(60)
+    bump[15:30] = 2.2 * np.exp(-0.5 * ((x - 0.5) / 0.08) ** 2)
+    reject = {"null": {"holm": 0, "min-p": 0}, "bump": {"holm": 0, "min-p": 0}}
+    n = 120
+    for i in range(n):
+        e = rng.standard_normal(60)
+        for case, r in (("null", e), ("bump", e + bump)):
+            r = r - Q @ (Q.T @ r)  # the residuals of the least-squares fit
+            for rule in ("holm", "min-p"):
+                a = adequacy(obs, r, J, alpha=0.05, window=5, n_null=200, seed=i, combine=rule)
+                reject[case][rule] += not a["adequate"]
+    assert reject["null"]["holm"] <= reject["null"]["min-p"] <= 0.1 * n, reject
+    assert reject["bump"]["min-p"] > reject["bump"]["holm"], reject

@@ -15,7 +15,9 @@ library mechanism), both named (two at once), extra-term rate (a term beyond the
 ones), false alarms on nulls (any verdict but "no discrepancy"), out-of-library cases reported
 unexplained or partly explained, aliased inputs reported not detectable without a finding,
 findings with a parameter at a bound (must be 0), refit RMS / noise and the held-out error
-against the noise-free truth (in noise sd) before and after.
+against the noise-free truth (in noise sd) before and after. For the out-of-library cases the
+"oracle z" says how far the effect stands out of the noise at all (``oracle_snr``): the share
+reported not explained is given over all runs and per noise level, with the median oracle z.
 Writes ``results.json``, ``results.md`` under ``--out`` and, with ``--write-results``,
 ``benchmarks/diagnosis/RESULTS.md``.
 """
@@ -100,6 +102,21 @@ def evaluate(case, d, truth_obs, noisy, t_run) -> dict:
     return row
 
 
+def oracle_snr(test, case, truth, noisy) -> float:
+    """How far the concealed effect stands out of the noise for an oracle that knows it exactly:
+    the norm, in noise sd, of the calibrated baseline's residuals on the noise-free recordings
+    (fitted ones). A matched filter for that exact shape detects it at z = this value; below
+    about 2 no test can tell it from the noise (a limit of the design, not of the diagnosis)."""
+    from drape_fenicsx.diagnosis.engine import _Spec, _fit
+
+    obs = [t.with_values(t.y, o.sigma) for t, o in zip(truth, noisy)]
+    fw = C.forward(test, obs, case)
+    fit = np.array([not o.held_out for o in obs for _ in range(o.size)])
+    obs_fit = [o for o in obs if not o.held_out]
+    res = _fit(_Spec(fw, []), obs_fit, fit, np.concatenate([o.sigma for o in obs_fit]), None, 200)
+    return float(np.linalg.norm(res.weighted_residuals))
+
+
 def run_synthetic(tests, seeds, noises, log) -> list[dict]:
     rows = []
     for test in tests:
@@ -115,6 +132,8 @@ def run_synthetic(tests, seeds, noises, log) -> list[dict]:
                     d = diagnose(C.forward(test, obs, case))
                     row = evaluate(case, d, truth, obs, time.perf_counter() - t1)
                     row.update(test=test, noise=noise, seed=seed, generate_s=t_gen)
+                    if case["category"] in ("outside", "confounded", "null"):
+                        row["oracle_snr"] = oracle_snr(test, case, truth, obs)
                     rows.append(row)
                 done = [r for r in rows if r["case"] == case["id"] and r["noise"] == noise]
                 log(f"{test:15s} {case['id']:34s} {noise:4.0%}: " + ", ".join(
@@ -145,6 +164,12 @@ def summary(rows) -> dict:
         "extra_term_rate": _rate([r for r in rows if r["category"] in ("shape", "artefact", "two")], "extra_term"),
         "false_alarms_nulls": _rate([r for r in rows if r["category"] == "null"], "false_alarm"),
         "outside_not_explained": _rate([r for r in rows if r["category"] == "outside"], "not_explained"),
+        # the same per noise level, with how far the effects stand out of the noise (oracle z, median)
+        "outside_not_explained_by_noise": {
+            f"{100 * nz:g}%": {"rate": _rate(g, "not_explained"),
+                               "oracle_z_median": float(np.median([r["oracle_snr"] for r in g]))}
+            for nz in sorted({r["noise"] for r in rows}) if (g := [r for r in rows if r["category"] == "outside"
+                                                                  and r["noise"] == nz])},
         "confounded_not_explained": _rate([r for r in rows if r["category"] == "confounded"], "not_explained"),
         "aliased_ok": _rate([r for r in rows if r["category"] == "aliased"], "aliased_ok"),
         "findings_with_parameter_at_bound": sum(bool(r["bound_violations"]) for r in rows),
@@ -171,7 +196,8 @@ def table(rows) -> str:
         elif cat == "null":
             metric = f"false alarms {sum(r['false_alarm'] for r in g)}/{len(g)}"
         elif cat in ("outside", "confounded"):
-            metric = f"not explained {sum(r['not_explained'] for r in g)}/{len(g)}"
+            metric = f"not explained {sum(r['not_explained'] for r in g)}/{len(g)}" \
+                     f" (oracle z {np.median([r['oracle_snr'] for r in g]):.1f})"
         else:
             metric = f"aliased ok {sum(r['aliased_ok'] for r in g)}/{len(g)}"
         if any(r["bound_violations"] for r in g):

@@ -77,17 +77,27 @@ def _profile(z2, lam):
     return gains[i, np.arange(z2.shape[1])], _S2[i]
 
 
-def fit(r, U, J=None, *, n_null: int = 200, seed: int = 0, alpha: float = 0.05) -> dict:
-    """GP discrepancy of the normalised residuals r over inputs U; J: weighted Jacobian of the fit."""
-    r = np.asarray(r, dtype=float)
-    n = r.size
+def null_residuals(n: int, J=None, n_null: int = 200, seed: int = 0) -> np.ndarray:
+    """(n, n_null) residual vectors of the fit under the null: (I - H) e, e ~ N(0, I)."""
     rng = np.random.default_rng(seed)
-    P = np.eye(n)
+    E = rng.standard_normal((n, n_null))
     if J is not None and np.asarray(J).size:
         U_, s, _ = np.linalg.svd(np.asarray(J, float), full_matrices=False)
-        Q = U_[:, s > s.max() * max(J.shape) * 1e-12]
-        P = P - Q @ Q.T
-    E = P @ rng.standard_normal((n, n_null))
+        Q = U_[:, s > s.max() * max(np.shape(J)) * 1e-12]
+        E = E - Q @ (Q.T @ E)
+    return E
+
+
+def fit(r, U, J=None, *, n_null: int = 200, seed: int = 0, alpha: float = 0.05, null=None) -> dict:
+    """GP discrepancy of the normalised residuals r over inputs U; J: weighted Jacobian of the fit.
+
+    ``null``: the null residual draws (``null_residuals``) when the caller shares them with
+    other tests; their statistics are returned as ``null_statistics``.
+    """
+    r = np.asarray(r, dtype=float)
+    n = r.size
+    E = null_residuals(n, J, n_null, seed) if null is None else np.asarray(null, float)
+    n_null = E.shape[1]
     eig = []
     for ell in LENGTH_SCALES:
         lam, V = np.linalg.eigh(_kernel(U, ell))
@@ -97,15 +107,15 @@ def fit(r, U, J=None, *, n_null: int = 200, seed: int = 0, alpha: float = 0.05) 
         g, s2 = _profile((V.T @ r) ** 2, lam)
         if g[0] > best[0]:
             best = (float(g[0]), float(s2[0]), ell)
-    null = np.full(n_null, -np.inf)
+    null_T = np.full(n_null, -np.inf)
     for lam, V in eig:
-        null = np.maximum(null, _profile((V.T @ E) ** 2, lam)[0])
+        null_T = np.maximum(null_T, _profile((V.T @ E) ** 2, lam)[0])
     T, s2, ell = best
-    p = float((1 + np.sum(null >= T)) / (n_null + 1))
+    p = float((1 + np.sum(null_T >= T)) / (n_null + 1))
     out = {"statistic": float(T), "p": p, "amplitude_sd": float(np.sqrt(s2)), "length_scale": float(ell),
            "significant": bool(p < alpha and s2 > 0), "method": "GP on the normalised residuals, squared-"
            "exponential kernel over scaled inputs, marginal-likelihood ratio with a simulated null (I - H) e",
-           "null_draws": n_null}
+           "null_draws": n_null, "null_statistics": null_T}
     if s2 > 0:
         K = s2 * _kernel(U, ell)
         A = np.linalg.solve(K + np.eye(n), np.column_stack([r, K]))

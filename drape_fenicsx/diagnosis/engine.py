@@ -28,14 +28,17 @@ returns a ``Diagnosis`` (JSON-able verdict + arrays for the report):
    terms (it is dropped and the model refitted without it).
 6. **Adequacy of the final model.** Chi-square, located windows (Holm), lag-one structure of
    the residuals along each curve and a Gaussian-process discrepancy (``discrepancy``,
-   Kennedy-O'Hagan): any significant one means a misfit is left.
+   Kennedy-O'Hagan), combined by their smallest p-value against simulated null residuals
+   (Westfall-Young min-p; the baseline's discrepancy test keeps the more conservative Holm
+   bound): a significant combination means a misfit is left.
 7. **Held-out recordings judge.** A refit that worsens the held-out prediction is reported as
    such and its terms are not reported as found.
 8. **Inputs.** For each input the user states, whether an error in it is detectable and how
    the fitted parameters scale with it (``inputs``).
 
 Verdict levels: *no discrepancy*, *explained*, *partly explained* (a remaining misfit located
-at ...), *unexplained discrepancy* (located at ...).
+at ..., or a mechanism that only its shape-flexible term fits), *unexplained discrepancy*
+(located at ...).
 """
 
 from __future__ import annotations
@@ -164,38 +167,88 @@ def _where(regions: list, limit: int = 3) -> str:
             loc = f"cluster at ({g['centre_mm'][0]:.0f}, {g['centre_mm'][1]:.0f}) mm"
         else:
             loc = f"x {g['x_range'][0]:.3g} .. {g['x_range'][1]:.3g}"
-        parts.append(f"{g['observation']}{f' ({cond})' if cond else ''} {loc}, {g.get('model_vs_data', '')}".strip())
+        weak = " (the strongest window; not significant on its own)" if g.get("strongest_not_flagged") else ""
+        parts.append(f"{g['observation']}{f' ({cond})' if cond else ''} {loc}, {g.get('model_vs_data', '')}{weak}".strip())
     more = len(regions) - limit
     return "; ".join(parts) + (f" (+{more} more)" if more > 0 else "")
 
 
-def adequacy(observations, r, J, *, alpha: float, window: int, n_null: int = 200, seed: int = 0) -> dict:
-    """The tests of a fitted model's residuals, combined with Holm at ``alpha``."""
+def adequacy(observations, r, J, *, alpha: float, window: int, n_null: int = 200, seed: int = 0,
+              combine: str = "holm") -> dict:
+    """The tests of a fitted model's residuals, combined into one family-wise test at ``alpha``.
+
+    The four tests (chi-square, located windows, lag-one structure, GP discrepancy) look at
+    the same residuals, so they are strongly dependent and Holm's bound is conservative.
+    ``combine = "holm"`` (the baseline: a discrepancy is claimed only on strong evidence) uses
+    that bound; ``combine = "min-p"`` (a refit: it is called adequate only if the most powerful
+    combination finds nothing left) uses their smallest p-value calibrated on simulated null
+    residuals (I - H) e of the same fit (the min-p method of Westfall and Young, 1993):
+    p = P(min p_null <= min p_observed); when no draw is as extreme, the Holm bound (which holds
+    whatever the dependence) carries the resolution beyond the number of draws.
+    """
     from scipy import stats
 
     loc = _locate.locate(observations, r, J, alpha=alpha, window=window)
     lag = _locate.structure_test(observations, r)
     U, names = _gp.inputs(observations)
-    gp = _gp.fit(r, U, J, n_null=n_null, seed=seed, alpha=alpha)
+    E = _gp.null_residuals(np.size(r), J, n_null, seed)
+    gp = _gp.fit(r, U, J, alpha=alpha, null=E)
     region_p = min([g.p_adjusted for g in loc["regions"]] or [1.0])
     tests = {"chi_square": loc["global"]["p"], "located_windows": region_p, "lag1_structure": lag["p"],
              "gp_discrepancy": gp["p"]}
     keys = list(tests)
     adj = _locate.holm([tests[k] for k in keys])
+    combined = _min_p_combined(observations, r, E, loc, gp, float(min(adj)))
+    combined["rule"] = combine
     out = {"tests": {k: {"p": tests[k], "p_holm": float(a), "significant": bool(a < alpha)} for k, a in zip(keys, adj)},
-           "alpha": alpha, "locate": loc, "lag1": lag, "gp": gp, "gp_inputs": names}
-    out["adequate"] = not any(v["significant"] for v in out["tests"].values())
+           "combined": combined, "alpha": alpha, "locate": loc, "lag1": lag, "gp": gp, "gp_inputs": names}
+    combined["p_rule"] = {"holm": float(min(adj)), "min-p": combined["p"]}[combine]
+    out["adequate"] = combined["p_rule"] >= alpha
     regs = [g.to_dict() for g in loc["flagged"] if g.kind != "condition"] or [g.to_dict() for g in loc["flagged"]]
     if not regs and gp["significant"]:
         regs = _gp.regions(observations, gp)
+    if not regs and not out["adequate"]:  # significant together, no single window on its own: the strongest
+        strongest = sorted((g for g in loc["regions"] if g.kind != "condition"), key=lambda g: g.p)[:3]
+        regs = [dict(g.to_dict(), strongest_not_flagged=True) for g in strongest]
     out["where"] = regs
     out["chi2_p"] = float(stats.chi2.sf(loc["global"]["chi2"], max(loc["global"]["dof"], 1)))
     return out
 
 
+def _min_p_combined(observations, r, E, loc, gp, holm_bound: float) -> dict:
+    """Westfall-Young min-p of the four adequacy tests over the null draws E (columns)."""
+    from scipy import stats
+
+    n_null = E.shape[1]
+    dof = max(loc["global"]["dof"], 1)
+    win = loc["regions"]
+
+    def pvalues(R):
+        """(4, m) unadjusted p-values of the tests for the residual columns R (GP excluded)."""
+        p_chi = stats.chi2.sf(np.sum(R ** 2, axis=0), dof)
+        p_win = np.ones(R.shape[1])
+        for g in win:
+            p_win = np.minimum(p_win, stats.chi2.sf(np.sum(R[g.indices] ** 2, axis=0), max(g.dof, 1e-6)))
+        a, b, _ = _locate.neighbour_pairs(observations)
+        p_lag = stats.norm.sf(_locate.lag1_z(R, a, b)) if a.size else np.ones(R.shape[1])
+        return np.vstack([p_chi, p_win, p_lag])
+
+    T0, Tn = gp["statistic"], np.asarray(gp["null_statistics"])
+    p_gp_null = np.sum(Tn[None, :] >= Tn[:, None], axis=1) / n_null   # each draw against the others (and itself)
+    m_null = np.minimum(pvalues(E).min(axis=0), p_gp_null)
+    m_obs = min(float(pvalues(np.asarray(r, float)[:, None]).min()), float((1 + np.sum(Tn >= T0)) / (n_null + 1)))
+    below = int(np.sum(m_null <= m_obs))
+    p_wy = float((1 + below) / (n_null + 1))
+    # beyond the draws' resolution (none as extreme) the Holm bound, which holds for any dependence
+    p = min(p_wy, holm_bound) if below == 0 else p_wy
+    return {"p": p, "p_min_p": p_wy, "p_holm_bound": holm_bound, "smallest_p": m_obs,
+            "null_draws": n_null, "method": "smallest p of the four tests, calibrated on simulated null residuals "
+            "(I - H) e (Westfall-Young min-p); the Holm bound beyond the draws' resolution"}
+
+
 def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int = 6, window: int = 6,
              fd_rel_step: float = 1e-2, set_cos: float = 0.9, cv_margin: float = 2.0, max_nfev: int = 200,
-             n_null: int = 200, verbose: bool = False) -> Diagnosis:
+             n_null: int | None = None, verbose: bool = False) -> Diagnosis:
     from drape_fenicsx.diagnosis import design as _design
     from drape_fenicsx.diagnosis import inputs as _inputs
     from drape_fenicsx.diagnosis import noise as _noise
@@ -221,6 +274,8 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
     s_all = np.concatenate([o.sigma for o in obs])
     y_fit, s_fit = y_all[fit], s_all[fit]
     a_terms, a_adeq = 0.5 * alpha, 0.5 * alpha
+    if n_null is None:  # null draws of the adequacy tests: resolution of p ~ 1e-3 where affordable
+        n_null = 1000 if sum(o.size for o in obs_fit) <= 1500 else 200
     cv_blocks = _cv.blocks(obs_fit, window)
 
     # 2. baseline
@@ -346,7 +401,7 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
     # 6. adequacy of the final model
     f_final_all = cur_spec.predict(current.values)
     adq = adequacy(obs_fit, current.weighted_residuals, current.jacobian, alpha=a_adeq, window=window,
-                   n_null=n_null, seed=1) if chosen else adq0
+                   n_null=n_null, seed=1, combine="min-p") if chosen else adq0
     out = ~fit
     imp = _improve.compare(y_fit, s_fit, f_base_all[fit], f_final_all[fit], len(spec0.parameters),
                            len(cur_spec.parameters), y_all[out], s_all[out], f_base_all[out], f_final_all[out])
@@ -377,8 +432,9 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
         "decision_rule": "mechanisms: score tests (smallest p of a mechanism's terms x their number), Bonferroni over "
                          "mechanisms at alpha/2; a term is added only if it lowers the block cross-validated error by "
                          f"> {cv_margin:g}; sets: fitted signatures with cosine > {set_cos:g}; law: likelihood ratio "
-                         "against the shape-flexible term; adequacy: Holm over chi-square, located windows, lag-1 "
-                         "structure and GP discrepancy at alpha/2; held-out recordings judge the refit",
+                         "against the shape-flexible term; adequacy: chi-square, located windows, lag-1 structure and "
+                         "GP discrepancy at alpha/2, Holm for the baseline, min-p on simulated null residuals for the "
+                         "refit; held-out recordings judge the refit",
         "noise": {"estimated": noise_estimate is not None, "estimate": noise_estimate,
                   "note": "recordings without a noise level: estimated without a model (differences to the line "
                           "through the neighbours); p-values approximate" if noise_estimate else "as stated"},
@@ -638,7 +694,7 @@ def _heldout_jacobian(spec, result, fit, s_all, fd_rel_step=1e-4):
 
 
 def _adq_summary(a) -> dict:
-    return {"adequate": a["adequate"], "tests": a["tests"], "where": a["where"][:6],
+    return {"adequate": a["adequate"], "tests": a["tests"], "combined": a["combined"], "where": a["where"][:6],
             "lag1": {k: v for k, v in a["lag1"].items() if k != "per_observation"}}
 
 
@@ -696,8 +752,16 @@ def _verdict(forward, findings, rejected, adq0, adq, held, worse_held_out, chose
     if worse_held_out:
         return {"level": "unexplained", "missing_physics_detected": False,
                 "message": f"unexplained discrepancy: the candidate {found} improves the fit{held_note}"}
+    # a mechanism whose library laws do not fit its shape is located and named, but the physics
+    # behind it is not in the library: that is not a full explanation
+    beyond = [f for f in findings if f["flexible"] and f["law"].get("forms")]
+    beyond_note = ("; not fully explained: the library has no law of that shape for "
+                   + ", ".join(f["title"] for f in beyond)) if beyond else ""
     if adq["adequate"] and not (held and held["misfit_after"]):
+        if beyond:
+            return {"level": "partly", "missing_physics_detected": True,
+                    "message": f"partly explained: {found}{beyond_note}{held_note}"}
         return {"level": "explained", "missing_physics_detected": True, "message": f"explained: {found}{held_note}"}
     where = _where(adq["where"]) or (f"the held-out recordings {', '.join(held['recordings'])}" if held else "")
     return {"level": "partly", "missing_physics_detected": True,
-            "message": f"partly explained: {found}; a remaining misfit located at {where}{held_note}"}
+            "message": f"partly explained: {found}; a remaining misfit located at {where}{beyond_note}{held_note}"}

@@ -23,7 +23,6 @@ Flags are reported with the sign of the mean residual (model above / below the d
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -161,6 +160,42 @@ def overlap(flagged_mask, true_mask) -> dict:
             "recall": inter / b.sum() if b.sum() else float("nan")}
 
 
+def neighbour_pairs(observations) -> tuple[np.ndarray, np.ndarray, list]:
+    """Index pairs (a, b) of neighbouring points: consecutive points of a curve (sorted by
+    abscissa), nearest points of a field; plus (name, slice of the pair arrays) per recording."""
+    from scipy.spatial import cKDTree
+
+    A, B, per, start, k = [], [], [], 0, 0
+    for o in observations:
+        idx = np.arange(start, start + o.size)
+        if o.kind == "field" and o.coords is not None and o.size > 2:
+            _, nn = cKDTree(o.coords).query(o.coords, 2)
+            a, b = idx, idx[nn[:, 1]]
+        elif o.size > 2:
+            order = idx[np.argsort(o.x, kind="stable")]
+            a, b = order[:-1], order[1:]
+        else:
+            start += o.size
+            continue
+        A.append(a)
+        B.append(b)
+        per.append((o.name, slice(k, k + a.size)))
+        k += a.size
+        start += o.size
+    if not A:
+        return np.zeros(0, int), np.zeros(0, int), per
+    return np.concatenate(A), np.concatenate(B), per
+
+
+def lag1_z(R, a, b) -> np.ndarray:
+    """Z of the lag-one structure test for each column of R (residual vectors)."""
+    R = np.asarray(R, float)
+    R = R[:, None] if R.ndim == 1 else R
+    prod = R[a] * R[b]
+    den = np.sqrt(np.sum(prod ** 2, axis=0))
+    return np.where(den > 0, np.sum(prod, axis=0) / np.where(den > 0, den, 1.0), 0.0)
+
+
 def structure_test(observations, r) -> dict:
     """Lag-one structure of the residuals: a smooth systematic misfit makes neighbours agree.
 
@@ -169,26 +204,10 @@ def structure_test(observations, r) -> dict:
     independent residuals; the test is one-sided (a misfit gives Z > 0).
     """
     from scipy import stats
-    from scipy.spatial import cKDTree
 
     r = np.asarray(r, float)
-    num = den = 0.0
-    per, start = {}, 0
-    for o in observations:
-        rr = r[start:start + o.size]
-        if o.kind == "field" and o.coords is not None and o.size > 2:
-            _, idx = cKDTree(o.coords).query(o.coords, 2)
-            a, b = rr, rr[idx[:, 1]]
-        elif o.size > 2:
-            order = np.argsort(o.x, kind="stable")
-            a, b = rr[order][:-1], rr[order][1:]
-        else:
-            start += o.size
-            continue
-        num += float(np.sum(a * b))
-        den += float(np.sum(a * a * b * b))
-        per[o.name] = float(np.sum(a * b) / max(np.sqrt(np.sum(a * a * b * b)), 1e-300))
-        start += o.size
-    z = num / math.sqrt(den) if den > 0 else 0.0
-    return {"z": z, "p": float(stats.norm.sf(z)), "per_observation": per,
+    a, b, per = neighbour_pairs(observations)
+    z = float(lag1_z(r, a, b)[0]) if a.size else 0.0
+    return {"z": z, "p": float(stats.norm.sf(z)),
+            "per_observation": {name: float(lag1_z(r, a[sl], b[sl])[0]) for name, sl in per},
             "test": "lag-one products of neighbouring residuals (one-sided)"}

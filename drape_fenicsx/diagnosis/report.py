@@ -279,7 +279,9 @@ def blocks(d, figs: dict, title: str) -> list:
     a = v["adequacy_final"]
     B += [("h2", "5. Adequacy of the final model"),
           ("table", ["test", "p", "p (Holm)", "significant"],
-           [[k, _f(t["p"], 3), _f(t["p_holm"], 3), _f(t["significant"])] for k, t in a["tests"].items()])]
+           [[k, _f(t["p"], 3), _f(t["p_holm"], 3), _f(t["significant"])] for k, t in a["tests"].items()]
+           + [[f"all four together ({a['combined']['rule']})", _f(a["combined"]["p_rule"], 3), "",
+               _f(not a["adequate"])]])]
     if a["where"]:
         B.append(("p", "Remaining misfit: " + "; ".join(
             f"{w['observation']} x {w['x_range'][0]:.3g} .. {w['x_range'][1]:.3g} ({w.get('model_vs_data', '')})"
