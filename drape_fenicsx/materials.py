@@ -170,14 +170,24 @@ class LayeredBending:
         self.laws = list(laws)
         self.node_layer = np.asarray(node_layer)
         self.is_linear = all(law is None or law.is_linear for law in self.laws)
+        # every ply linear orthotropic: one evaluation for all nodes (D is nodal already); this is
+        # evaluated once per explicit step, where the per-layer selections cost more than the law
+        self._orthotropic = bool(self.laws) and all(type(law) is OrthotropicBending for law in self.laws)
+        self._nodes_of = {}  # n -> node indices of each layer among the first n nodes
+
+    def _layer_nodes(self, n):
+        if n not in self._nodes_of:
+            self._nodes_of[n] = [np.flatnonzero(self.node_layer[:n] == k) for k in range(len(self.laws))]
+        return self._nodes_of[n]
 
     def evaluate(self, kappa, D, kappa_prev=None, dt=None):
         n = kappa.shape[0]
-        W, mu, H = np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3, 3))
         D = np.broadcast_to(D, (n, 3, 3))
-        for k, law in enumerate(self.laws):
-            sel = self.node_layer[:n] == k
-            if law is None or not sel.any():
+        if self._orthotropic:
+            return self.laws[0].evaluate(kappa, D)
+        W, mu, H = np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3, 3))
+        for law, sel in zip(self.laws, self._layer_nodes(n)):
+            if law is None or not sel.size:
                 continue
             kp = None if kappa_prev is None else kappa_prev[sel]
             W[sel], mu[sel], H[sel] = law.evaluate(kappa[sel], D[sel], kappa_prev=kp, dt=dt)

@@ -46,6 +46,7 @@ class ExplicitPlyContact:
         self.Xc_prev = None
         self.xi = None  # projection of the paired slaves at the last evaluation
         self._xi_start = None  # ... at the start of the open slip chord (None: no chord open)
+        self._fields_key = None  # (pairing, active layers) the thickness and activity fields were set for
 
     def start(self, u_local):
         """Before the first step (and after a restore): pair at the state u_local (u_{n-1})."""
@@ -163,12 +164,15 @@ class ExplicitPlyContact:
         for fn, vals in ((pc.xm, xm), (pc.dxm, dxm), (pc.nm, n)):
             arr = fn.x.array.reshape(-1, 3)
             arr[sl] = vals
-        pc.tm.x.array[sl] = self.master_thickness
         lam = pc.lam
-        act = np.array(sorted(lam.active_layers))
-        on = (np.isin(lam.node_layer[sl], act) & np.isin(self.master_layer, act)).astype(float)
-        pc.active.x.array[:] = 0.0
-        pc.active.x.array[sl] = on
+        key = (self.pairings, tuple(sorted(lam.active_layers)))
+        if key != self._fields_key:  # the master thickness and the activity change with a pairing or a stage
+            act = np.array(key[1])
+            on = (np.isin(lam.node_layer[sl], act) & np.isin(self.master_layer, act)).astype(float)
+            pc.tm.x.array[sl] = self.master_thickness
+            pc.active.x.array[:] = 0.0
+            pc.active.x.array[sl] = on
+            self._fields_key = key
 
 
 def _exchange(comm, send, counts, rcounts):
