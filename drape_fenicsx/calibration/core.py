@@ -373,7 +373,8 @@ def summarise(problem: CalibrationProblem, p, noise: str, optimizer: dict, p_sta
     # pseudo-inverse through the SVD: a rank-deficient J gives infinite variances, not garbage
     U, sv, Vt = np.linalg.svd(J, full_matrices=False)
     tol = sv.max() * max(J.shape) * np.finfo(float).eps if sv.size else 0.0
-    inv = np.where(sv > tol, 1.0 / np.maximum(sv, 1e-300) ** 2, np.inf)
+    inv = np.full(sv.shape, np.inf)
+    inv[sv > tol] = 1.0 / sv[sv > tol] ** 2
     with np.errstate(invalid="ignore"):
         cov = s2 * (Vt.T * inv) @ Vt if np.all(np.isfinite(inv)) else np.full((k, k), np.inf)
     std = np.sqrt(np.abs(np.diag(cov)))
