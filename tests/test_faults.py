@@ -226,13 +226,14 @@ def test_a_signal_inside_newton_is_not_a_failed_increment(tmp_path):
         return solve()
 
     sim.solver.solve = solve_with_signal
+    handler_before = signal.getsignal(signal.SIGINT)  # (SIG_IGN when the tests run as a background job)
     with pytest.raises(faults.Interrupted) as info:
         sim.run()
     assert info.value.signum == signal.SIGINT
     assert sim.increments == 3 and sim.control.total_cutbacks == 0 and len(calls) == 3
     st = status(tmp_path / "out")
     assert st["status"] == "interrupted" and st["increments"] == 3
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers given back
+    assert signal.getsignal(signal.SIGINT) is handler_before  # handlers given back
 
     resumed = build_simulation(case, MPI.COMM_SELF, progress=False, resume=True)
     s2 = resumed.run()
