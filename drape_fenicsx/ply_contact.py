@@ -319,10 +319,14 @@ class PlyContact(Term):
         self.tm.x.array[sl] = tm
         self.tm.x.scatter_forward()
         self.active.x.array[:] = 0.0
-        act_layers = np.array(sorted(lam.active_layers))  # both sides must take part (sequential forming)
-        on = (np.isin(lam.node_layer[sl], act_layers) & np.isin(self.tri_layer[self.pairs[ok]], act_layers))
-        self.active.x.array[sl] = on.astype(float)
+        self.active.x.array[sl] = self.pair_activity(sl, self.tri_layer[self.pairs[ok]])
         self.active.x.scatter_forward()
+
+    def pair_activity(self, slaves, master_layers) -> np.ndarray:
+        """1.0 for a slave-master pair whose two plies are both active (sequential forming), else 0.0."""
+        lam = self.lam
+        act = np.array(sorted(lam.active_layers))
+        return (np.isin(lam.node_layer[slaves], act) & np.isin(master_layers, act)).astype(float)
 
     # ------------------------------------------------------------------ assembly
     def _nodal(self):

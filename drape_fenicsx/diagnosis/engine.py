@@ -198,7 +198,8 @@ def adequacy(observations, r, J, *, alpha: float, window: int, n_null: int = 200
              "gp_discrepancy": gp["p"]}
     keys = list(tests)
     adj = _locate.holm([tests[k] for k in keys])
-    combined = _min_p_combined(observations, r, E, loc, gp, float(min(adj)))
+    raw = [tests["chi_square"], min([g.p for g in loc["regions"]] or [1.0]), lag["p"], gp["p"]]
+    combined = _min_p_combined(observations, E, loc, gp, min(raw), float(min(adj)))
     combined["rule"] = combine
     out = {"tests": {k: {"p": tests[k], "p_holm": float(a), "significant": bool(a < alpha)} for k, a in zip(keys, adj)},
            "combined": combined, "alpha": alpha, "locate": loc, "lag1": lag, "gp": gp, "gp_inputs": names}
@@ -215,28 +216,21 @@ def adequacy(observations, r, J, *, alpha: float, window: int, n_null: int = 200
     return out
 
 
-def _min_p_combined(observations, r, E, loc, gp, holm_bound: float) -> dict:
-    """Westfall-Young min-p of the four adequacy tests over the null draws E (columns)."""
+def _min_p_combined(observations, E, loc, gp, m_obs: float, holm_bound: float) -> dict:
+    """Westfall-Young min-p of the four adequacy tests over the null draws E (columns); m_obs:
+    the smallest unadjusted p-value of the four on the residuals themselves."""
     from scipy import stats
 
     n_null = E.shape[1]
-    dof = max(loc["global"]["dof"], 1)
-    win = loc["regions"]
-
-    def pvalues(R):
-        """(4, m) unadjusted p-values of the tests for the residual columns R (GP excluded)."""
-        p_chi = stats.chi2.sf(np.sum(R ** 2, axis=0), dof)
-        p_win = np.ones(R.shape[1])
-        for g in win:
-            p_win = np.minimum(p_win, stats.chi2.sf(np.sum(R[g.indices] ** 2, axis=0), max(g.dof, 1e-6)))
-        a, b, _ = _locate.neighbour_pairs(observations)
-        p_lag = stats.norm.sf(_locate.lag1_z(R, a, b)) if a.size else np.ones(R.shape[1])
-        return np.vstack([p_chi, p_win, p_lag])
-
-    T0, Tn = gp["statistic"], np.asarray(gp["null_statistics"])
-    p_gp_null = np.sum(Tn[None, :] >= Tn[:, None], axis=1) / n_null   # each draw against the others (and itself)
-    m_null = np.minimum(pvalues(E).min(axis=0), p_gp_null)
-    m_obs = min(float(pvalues(np.asarray(r, float)[:, None]).min()), float((1 + np.sum(Tn >= T0)) / (n_null + 1)))
+    p_chi = stats.chi2.sf(np.sum(E ** 2, axis=0), loc["global"]["dof"])
+    p_win = np.ones(n_null)
+    for g in loc["regions"]:  # the same statistics as ``locate`` and ``structure_test``, per draw
+        p_win = np.minimum(p_win, stats.chi2.sf(np.sum(E[g.indices] ** 2, axis=0), max(g.dof, 1e-6)))
+    a, b, _ = _locate.neighbour_pairs(observations)
+    p_lag = stats.norm.sf(_locate.lag1_z(E, a, b)) if a.size else np.ones(n_null)
+    Tn = np.asarray(gp["null_statistics"])
+    p_gp = np.sum(Tn[None, :] >= Tn[:, None], axis=1) / n_null   # each draw against the others (and itself)
+    m_null = np.min(np.vstack([p_chi, p_win, p_lag, p_gp]), axis=0)
     below = int(np.sum(m_null <= m_obs))
     p_wy = float((1 + below) / (n_null + 1))
     # beyond the draws' resolution (none as extreme) the Holm bound, which holds for any dependence

@@ -28,7 +28,6 @@ and the overhang (clamp) length.
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from drape_fenicsx.calibration.core import Parameter

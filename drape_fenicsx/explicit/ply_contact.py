@@ -11,8 +11,9 @@ largest nodal motion since the last pairing reaches ``repair_fraction`` of the e
 and at least every ``repair_every`` steps. The accumulated inter-ply slip (``PlyContact.
 slip_accumulated``, the path of the slave's projection over its master) is added up over these
 pairing periods as chords |sum_j (xi_j - xi0_j) x_j| from the projection xi0 at the pairing or
-the last booking, booked before each new pairing and before outputs (``sync_slip``). Each rank exchanges with the others, once per step,
-only the positions of the master nodes its slaves need and the reactions on them.
+the last booking, booked before each new pairing and before outputs (``sync_slip``). Each rank
+exchanges with the others, once per step, only the positions of the master nodes its slaves
+need and the reactions on them.
 """
 
 from __future__ import annotations
@@ -167,11 +168,9 @@ class ExplicitPlyContact:
         lam = pc.lam
         key = (self.pairings, tuple(sorted(lam.active_layers)))
         if key != self._fields_key:  # the master thickness and the activity change with a pairing or a stage
-            act = np.array(key[1])
-            on = (np.isin(lam.node_layer[sl], act) & np.isin(self.master_layer, act)).astype(float)
             pc.tm.x.array[sl] = self.master_thickness
             pc.active.x.array[:] = 0.0
-            pc.active.x.array[sl] = on
+            pc.active.x.array[sl] = pc.pair_activity(sl, self.master_layer)
             self._fields_key = key
 
 
