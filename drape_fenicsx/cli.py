@@ -354,6 +354,10 @@ def _command(args, comm):
         print(f"done: {summary['increments']} increments, {work}, "
               f"max shear angle {summary['max_shear_angle_deg']:.1f} deg, wall {summary['wall_time_s']:.1f} s "
               f"of increments ({summary.get('wall_time_total_s', float('nan')):.1f} s in all)")
+        stop = summary.get("stroke_force_limit") or {}
+        if stop.get("reached"):
+            print(f"the stroke stopped at the force limit of {stop['limit_N']:.4g} N: stroke tool force "
+                  f"{stop['force_N']:.4g} N at {stop['stroke_mm']:.4g} mm")
         print(f"results in {summary['results_directory']}")
 
 

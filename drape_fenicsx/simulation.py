@@ -59,10 +59,16 @@ class Simulation:
 
     def __init__(self, model, solver, control: IncrementControl, output_dir=None, stroke_tool=None,
                  progress=True, output_every=1, png=True, vtx=True, case_file=None, title="forming",
-                 activations=(), per_ply=True, checkpoint_every=0, resume=False, case_digest=None):
+                 activations=(), per_ply=True, checkpoint_every=0, resume=False, case_digest=None,
+                 force_limit_N=None):
         self.model, self.solver, self.control = model, solver, control
         self.comm = model.comm
         self.stroke_tool = stroke_tool
+        # a press with a force limit stops its stroke there (see ``check_force_limit``)
+        self.force_limit_N = None if force_limit_N is None else float(force_limit_N)
+        self.force_limit_stop = None
+        if self.force_limit_N is not None and stroke_tool is None:
+            raise ValueError("a stroke force limit needs the stroke tool")
         self.progress = progress and self.comm.rank == 0
         self._plain_log = False
         self.output_every = output_every
@@ -133,6 +139,31 @@ class Simulation:
             self.writer.add_row(row)
         return row
 
+    def check_force_limit(self, row: dict) -> bool:
+        """End the stroke here if the stroke tool's press force in ``row`` reached the limit.
+
+        The press stops where it is, as a tonnage-limited press does: the run ends at this
+        increment (the control's end time becomes now), and the summary and report say at
+        which stroke and force. The row's force is the same number on every rank."""
+        if self.force_limit_N is None or self.force_limit_stop is not None:
+            return False
+        force = float(row[f"{self.stroke_tool}_force_N"])
+        if force < self.force_limit_N:
+            return False
+        self.force_limit_stop = {"limit_N": self.force_limit_N, "force_N": force, "stroke_mm": row["stroke_mm"],
+                                 "time_s": row["time_s"], "planned_end_time_s": self.control.t_end}
+        self.control.t_end = row["time_s"]
+        return True
+
+    def force_limit_line(self) -> list[str]:
+        stop = self.force_limit_stop
+        if stop is None:
+            return [] if self.force_limit_N is None else [
+                f"stroke force limit {self.force_limit_N:.4g} N: not reached (full stroke)"]
+        return [f"STROKE STOPPED AT THE FORCE LIMIT: {self.stroke_tool} force {stop['force_N']:.4g} N >= "
+                f"{stop['limit_N']:.4g} N at stroke {stop['stroke_mm']:.4g} mm (t = {stop['time_s']:.4g} s of "
+                f"{stop['planned_end_time_s']:.4g} s planned)"]
+
     def write_fields(self):
         self.model.update_output_fields()
         self.draw_in.update()
@@ -163,8 +194,9 @@ class Simulation:
 
     def trust_checks(self, summary: dict) -> list[str]:
         """Lines for the report's "Trust checks" section, from the run summary."""
-        lines = [f"implicit (Newton) increments: {summary.get('increments')}, Newton iterations "
-                 f"{summary.get('newton_iterations')}, relaxed increments {summary.get('relaxed_increments')}"]
+        lines = self.force_limit_line() + [
+            f"implicit (Newton) increments: {summary.get('increments')}, Newton iterations "
+            f"{summary.get('newton_iterations')}, relaxed increments {summary.get('relaxed_increments')}"]
         pen = summary.get("max_penetration_over_thickness")
         if pen is not None:
             lines.append(f"largest tool penetration / ply thickness: {pen:.3g}")
@@ -325,6 +357,7 @@ class Simulation:
             c.converged(its)
             self.increments += 1
             row = self.record(its, dt)
+            self.check_force_limit(row)
             for observer in self.on_accept:
                 observer(self)
             if self.increments % self.output_every == 0 or c.done(t):
@@ -393,6 +426,9 @@ class Simulation:
             "case_file": self.case_file,
             "final_time_s": m.time,
             "stroke_mm": self.stroke(),
+            "stroke_force_limit": None if self.force_limit_N is None else {
+                "limit_N": self.force_limit_N, "reached": self.force_limit_stop is not None,
+                **(self.force_limit_stop or {})},
             "max_shear_angle_deg": m.max_shear_angle_deg(),
             "draw_in_max_mm": di["max_mm"],
             "draw_in_mean_mm": di["mean_mm"],

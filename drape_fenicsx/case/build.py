@@ -148,7 +148,8 @@ def build_simulation(case: Case, comm=MPI.COMM_WORLD, *, output_dir=None, write:
                       stroke_tool=case.process.stroke_tool, progress=progress, output_every=case.output.every,
                       png=case.output.png, vtx=case.output.vtx, case_file=case.file, title=case.name,
                       activations=stage_activations(case), per_ply=per_ply,
-                      checkpoint_every=case.output.checkpoint_every, resume=resume, case_digest=case_digest(case))
+                      checkpoint_every=case.output.checkpoint_every, resume=resume, case_digest=case_digest(case),
+                      force_limit_N=case.process.stroke_force_limit_N)
 
 
 def run_case(case: Case, comm=MPI.COMM_WORLD, output_dir=None, progress=True, resume=False) -> dict:

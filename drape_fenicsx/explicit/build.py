@@ -59,4 +59,4 @@ def build_explicit_simulation(case, comm=MPI.COMM_WORLD, *, output_dir=None, wri
                               png=case.output.png, vtx=case.output.vtx, case_file=case.file, title=case.name,
                               activations=stage_activations(case), per_ply=per_ply,
                               checkpoint_every=case.output.checkpoint_every, resume=resume,
-                              case_digest=case_digest(case))
+                              case_digest=case_digest(case), force_limit_N=case.process.stroke_force_limit_N)

@@ -167,6 +167,7 @@ class ExplicitSimulation(Simulation):
             m.time = d.time
             self.increments += 1
             row = self.record(0, d.dt_prev)
+            self.check_force_limit(row)
             for observer in self.on_accept:
                 observer(self)
             if self.increments % self.output_every == 0 or c.done(d.time):
@@ -224,7 +225,7 @@ class ExplicitSimulation(Simulation):
                          f"{_fmt(eq.get('residual_before_N'))} -> {_fmt(eq.get('residual_after_N'))} N, max shear "
                          f"{_fmt(eq.get('max_shear_change_deg'), '+.3g')} deg, max draw-in "
                          f"{_fmt(eq.get('draw_in_max_change_mm'), '+.3g')} mm (the result is that state)")
-        return lines
+        return self.force_limit_line() + lines
 
     def summary(self, wall: float) -> dict:
         s = super().summary(wall)
