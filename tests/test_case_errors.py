@@ -48,6 +48,7 @@ def _set(path, value):
     (("plies", 0, "thickness_mm"), 0.0, "plies[0].thickness_mm", "0 < thickness <= 50 mm"),
     (("process", "stroke_mm"), -10.0, "process.stroke_mm", "0 < stroke <= 1000 mm"),
     (("process", "stroke_mm"), 5000.0, "process.stroke_mm", "0 < stroke <= 1000 mm"),
+    (("process", "stroke_force_limit_N"), 0.0, "process.stroke_force_limit_N", "0 < force <= 1e7 N"),
     (("tools", 0, "friction"), 3.0, "tools[0].friction", "0 <= Coulomb coefficient <= 2"),
     (("tools", 0, "shape", "radius_mm"), 0.0, "tools[0].shape.radius_mm", "> 0 mm"),
     (("mesh", "element_size_mm"), 0.0, "mesh.element_size_mm", "> 0 mm"),
