@@ -186,7 +186,7 @@ class Simulation:
         stage = self.writer.staging()
         rows = pp.ply_summary(self.model)  # once: the report's table and the run summary
         pp.write_report(self.model, stage, history=self.history, title=self.title, rows=rows,
-                        trust=None if summary is None else self.trust_checks(summary))
+                        trust=None if summary is None else self.trust_checks(summary), force_limit_N=self.force_limit_N)
         pp.export_structural(self.model, stage / "structural")
         self.writer.publish(stage)
         if summary is not None:

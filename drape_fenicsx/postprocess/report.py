@@ -139,8 +139,10 @@ def _history_rows(history) -> list[dict]:
     return [dict(r) for r in history]
 
 
-def plot_force_stroke(history, path, stroke_key: str = "stroke_mm", force_keys=None, title: str = "") -> Path | None:
-    """Tool forces (N) against the stroke (mm) from the history rows (matplotlib, rank-local)."""
+def plot_force_stroke(history, path, stroke_key: str = "stroke_mm", force_keys=None, title: str = "",
+                      force_limit_N: float | None = None) -> Path | None:
+    """Tool forces (N) against the stroke (mm) from the history rows (matplotlib, rank-local);
+    ``force_limit_N``: the press's stroke force limit, drawn as a dashed line."""
     rows = _history_rows(history)
     if not rows or stroke_key not in rows[0]:
         return None
@@ -154,6 +156,8 @@ def plot_force_stroke(history, path, stroke_key: str = "stroke_mm", force_keys=N
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
     for k in keys:
         ax.plot(s, [float(r.get(k, np.nan)) for r in rows], marker=".", label=k.replace("_force_N", ""))
+    if force_limit_N is not None:
+        ax.axhline(force_limit_N, color="k", ls="--", lw=1.0, label=f"stroke force limit {force_limit_N:.4g} N")
     ax.set_xlabel("stroke [mm]")
     ax.set_ylabel("force [N]")
     ax.grid(True, alpha=0.3)
@@ -205,11 +209,12 @@ def write_report(model, directory, history=None, *, title: str = "drape_fenicsx 
                  gap_threshold: float = 0.25, compression_threshold: float = -0.10, vf0: float = 0.6,
                  vf_max: float = VF_MAX, law: str = "compaction", wrinkling_options=None,
                  corner_angle_deg: float = 20.0, pngs: bool = True, rows: list[dict] | None = None,
-                 trust: list[str] | None = None) -> dict:
+                 trust: list[str] | None = None, force_limit_N: float | None = None) -> dict:
     """Write the one-page report (module docstring); returns the file paths (every rank).
 
     ``rows``: the ``ply_summary`` of the model with these options, if the caller has it already;
-    ``trust``: lines of the run's trust checks (solver statistics, energy ratios, equilibrium).
+    ``trust``: lines of the run's trust checks (solver statistics, energy ratios, equilibrium);
+    ``force_limit_N``: the stroke force limit of the press, if the case has one.
     """
     directory = Path(directory)
     lv = layers_of(model)
@@ -228,7 +233,8 @@ def write_report(model, directory, history=None, *, title: str = "drape_fenicsx 
     def write():
         figures = render_figures(model, directory, stack, gap_threshold=gap_threshold,
                                  compression_threshold=compression_threshold, law=law, title=title) if pngs else {}
-        if hist and plot_force_stroke(hist, directory / "force_stroke.png", title=title) is not None:
+        if hist and plot_force_stroke(hist, directory / "force_stroke.png", title=title,
+                                      force_limit_N=force_limit_N) is not None:
             figures = {"force_stroke": "force_stroke.png", **figures}
         last = hist[-1] if hist else {}
         facts = [f"plies, bottom to top: {', '.join(lv.names)}",
