@@ -48,13 +48,18 @@ def entry(label, h, scheme, s, ranks=2) -> dict:
             "ms_per_step": e.get("ms_per_step"), "energy_balance_error": (e.get("energy") or {}).get("balance_error"),
             "equilibrium_check": e.get("equilibrium_check"), "max_shear_angle_deg": s.get("max_shear_angle_deg"),
             "draw_in_max_mm": s.get("draw_in_max_mm"), "punch_force_max_N": (s.get("peak_tool_forces_N") or {}).get("punch"),
-            "max_penetration_over_thickness": s.get("max_penetration_over_thickness")}
+            "max_penetration_over_thickness": s.get("max_penetration_over_thickness"),
+            "stroke_force_limit": s.get("stroke_force_limit")}
 
 
 def show(r: dict) -> None:
     f = lambda v, spec=".3g": "n/a" if v is None else format(v, spec)  # noqa: E731
     print(f"\n[{r['run']}] {r['element_size_mm']:g} mm, {r['scheme']}, {r['ranks']} ranks: {r['status']}, "
           f"stroke {f(r['stroke_mm'], '.1f')} mm, {r['dofs']} DOFs", flush=True)
+    stop = r.get("stroke_force_limit") or {}
+    if stop.get("reached"):
+        print(f"  the stroke stopped at the press force limit {stop['limit_N']:.4g} N "
+              f"(punch {stop['force_N']:.4g} N at {stop['stroke_mm']:.2f} mm)")
     print(f"  wall {f(r['wall_s'], '.1f')} s in all ({f(r['wall_stepping_s'], '.1f')} s stepping); max shear "
           f"{f(r['max_shear_angle_deg'], '.2f')} deg, draw-in max {f(r['draw_in_max_mm'], '.2f')} mm")
     if r["scheme"] == "explicit":

@@ -139,15 +139,16 @@ class Simulation:
             self.writer.add_row(row)
         return row
 
-    def check_force_limit(self, row: dict) -> bool:
-        """End the stroke here if the stroke tool's press force in ``row`` reached the limit.
+    def check_force_limit(self, row: dict, force: float | None = None) -> bool:
+        """End the stroke here if the stroke tool's press force reached the limit: ``force``,
+        or else the force of ``row`` (the same number on every rank).
 
         The press stops where it is, as a tonnage-limited press does: the run ends at this
         increment (the control's end time becomes now), and the summary and report say at
-        which stroke and force. The row's force is the same number on every rank."""
+        which stroke and force."""
         if self.force_limit_N is None or self.force_limit_stop is not None:
             return False
-        force = float(row[f"{self.stroke_tool}_force_N"])
+        force = float(row[f"{self.stroke_tool}_force_N"] if force is None else force)
         if force < self.force_limit_N:
             return False
         self.force_limit_stop = {"limit_N": self.force_limit_N, "force_N": force, "stroke_mm": row["stroke_mm"],

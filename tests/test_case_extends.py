@@ -53,4 +53,5 @@ def test_the_layup_cases_differ_from_the_base_case_in_their_plies_only():
     for name in ("double_dome_45_90_45.toml", "double_dome_ud_quasi_isotropic.toml"):
         variant = load_case(REPO / "demos" / name)
         assert [t.name for t in variant.tools] == [t.name for t in base.tools], name
-        assert variant.process == base.process, name
+        # the same process, except that a layup may stop at a press force limit
+        assert variant.process.model_copy(update={"stroke_force_limit_N": None}) == base.process, name

@@ -1,10 +1,12 @@
 """A press with a force limit (``[process] stroke_force_limit_N``): the stroke ends at the first
-increment (explicit: history row) whose stroke-tool force reaches the limit, the run ends there
-on every rank with its outputs, and the summary and the report say so.
+increment whose stroke-tool force reaches the limit (explicit: within the first tenth of an
+output row whose mean force does), the run ends there on every rank with its outputs, and the
+summary and the report say so.
 
 The coarse, short hemisphere: an unlimited run gives the force-stroke path; a limit between two
-of its recorded forces must stop the limited run at the later of the two increments, on the
-same path (the runs are identical up to there).
+of its recorded forces must stop the limited run at the later of the two increments (explicit:
+inside that row, whose force is the mean of its tenths), on the same path (the runs are identical
+up to there).
 """
 
 import json
@@ -55,14 +57,20 @@ def test_the_stroke_stops_at_the_first_increment_over_the_force_limit(tmp_path, 
     sim, s = _run(tmp_path / "limited", MPI.COMM_SELF, limit=limit, explicit=explicit)
     stop = s["stroke_force_limit"]
     assert stop["reached"] and stop["limit_N"] == pytest.approx(limit)
-    assert len(sim.history) == last + 1  # stopped at the first row over the limit, not later
-    assert sim.history[-1]["punch_force_N"] >= limit > max(r["punch_force_N"] for r in sim.history[:-1])
-    assert stop["stroke_mm"] == pytest.approx(rows[last]["stroke_mm"])
+    assert len(sim.history) == last + 1  # stopped in the first row over the limit, not later
+    assert stop["force_N"] >= limit > max(r["punch_force_N"] for r in sim.history[:-1])
+    if explicit:  # within that row, after at least a tenth of it
+        tenth = (rows[last]["time_s"] - rows[last - 1]["time_s"]) / 10
+        assert rows[last - 1]["time_s"] + tenth <= stop["time_s"] <= rows[last]["time_s"] + 1e-9
+        assert sim.history[-1]["steps"] <= rows[last]["steps"]
+    else:
+        assert sim.history[-1]["punch_force_N"] == stop["force_N"]
+        assert stop["stroke_mm"] == pytest.approx(rows[last]["stroke_mm"])
     assert stop["stroke_mm"] < full["stroke_mm"] - 1.0
     assert s["stroke_mm"] == pytest.approx(stop["stroke_mm"])
     # the same path up to there (explicit: the same steps, one rank)
-    np.testing.assert_allclose([r["punch_force_N"] for r in sim.history],
-                               [r["punch_force_N"] for r in rows[: last + 1]], rtol=1e-9)
+    np.testing.assert_allclose([r["punch_force_N"] for r in sim.history[:-1]],
+                               [r["punch_force_N"] for r in rows[:last]], rtol=1e-9)
     # the outputs of a finished run, at the stop
     folder = tmp_path / "limited"
     assert json.loads((folder / "status.json").read_text())["status"] == "complete"

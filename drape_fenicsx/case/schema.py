@@ -175,7 +175,8 @@ class ProcessSpec(Strict):
     gravity_mm_s2: Vec3 = (0.0, 0.0, -9810.0)
     end_time_s: float | None = Field(None, gt=0, **allowed("> 0 s (default: when the stroke tool reaches the stroke)"))
     # a press with a force (tonnage) limit: the stroke ends early, and the run there, once the
-    # stroke tool's press force reaches this (an increment's force; explicit: a history row's mean)
+    # stroke tool's press force reaches this (an increment's force; explicit: the mean over a
+    # tenth of an output interval)
     stroke_force_limit_N: float | None = Field(None, gt=0, le=1e7, **allowed(
         "0 < force <= 1e7 N (default: none, the full stroke)"))
     stages: list[StageSpec] = Field(default=[], **allowed("one entry per sequential forming stage (stage 1 first)"))

@@ -13,6 +13,8 @@ Trust checks (``summary.json`` -> ``explicit``, and the history columns):
 * the work balance: external work = internal + kinetic + dissipated energy, relative error;
 * the largest penetration / thickness;
 * the punch force averaged over each interval, and its value at half stroke;
+* with a stroke force limit (``[process] stroke_force_limit_N``), the stroke ends within the
+  tenth of an interval in which the punch force, averaged over that tenth, reaches it;
 * an implicit equilibrium check at the final state (``explicit/equilibrium.py``).
 
 A step whose state is not finite (an instability) is not left to crash: the run returns to the
@@ -69,6 +71,12 @@ class ExplicitSimulation(Simulation):
         self._force_sums = np.zeros(len(model.tool_terms))
         self._steps_in_row = 0
         self._time_in_row = 0.0
+        # the force limit is checked on the mean force of windows of 1/limit_windows_per_row of
+        # an output row, so that the press stops within a tenth of a row of reaching it
+        self.limit_windows_per_row = 10
+        self._stroke_index = next((k for k, tt in enumerate(model.tool_terms) if tt.tool.name == self.stroke_tool),
+                                  None)
+        self._window = [0.0, 0.0]  # stroke-tool force x time, time (this rank's force)
 
     # ------------------------------------------------------------------ rows
     def record(self, its, dt):
@@ -145,6 +153,7 @@ class ExplicitSimulation(Simulation):
             if sig:
                 self.interrupt(sig, wall0)
             t_row = c.next_row_time(d.time)
+            limit_hit = None  # the window force that reached the stroke force limit
             while d.time < t_row * (1 - 1e-13):
                 t_stage = next((a for a, _ in self.activations if a > d.time + 1e-12), None)
                 t_stop = t_row if t_stage is None else min(t_row, t_stage)
@@ -156,6 +165,10 @@ class ExplicitSimulation(Simulation):
                     self._force_sums[k] += float(np.dot(tc.force_local, tc.direction)) * dt
                 self._steps_in_row += 1
                 self._time_in_row += dt
+                window_force = self._window_force(dt, c.interval)
+                if window_force is not None and window_force >= self.force_limit_N:
+                    limit_hit = window_force
+                    break  # the press stops: this row ends here
                 if d.steps % 50 == 0 and not d.finite():
                     self._cut_back(snapshot)
                     t_row = c.next_row_time(d.time)
@@ -167,7 +180,8 @@ class ExplicitSimulation(Simulation):
             m.time = d.time
             self.increments += 1
             row = self.record(0, d.dt_prev)
-            self.check_force_limit(row)
+            self.check_force_limit(row, force=limit_hit)
+            self._window = [0.0, 0.0]
             for observer in self.on_accept:
                 observer(self)
             if self.increments % self.output_every == 0 or c.done(d.time):
@@ -181,6 +195,20 @@ class ExplicitSimulation(Simulation):
                 bar.set_postfix_str(f"stroke {row['stroke_mm']:.1f} mm, {d.steps} steps, dt {d.dt_stable:.2g} s")
             elif self._plain_log:
                 print(self.log_line(row), flush=True)
+
+    def _window_force(self, dt: float, interval: float) -> float | None:
+        """The stroke tool's mean force over the window that ends with this step, if a window
+        ends here and the run has a force limit (collective then), else None."""
+        if self.force_limit_N is None or self._stroke_index is None:
+            return None
+        tc = self.driver.forces.tools[self._stroke_index]
+        self._window[0] += float(np.dot(tc.force_local, tc.direction)) * dt
+        self._window[1] += dt
+        if self._window[1] < interval / self.limit_windows_per_row * (1 - 1e-9):
+            return None
+        force = self.comm.allreduce(self._window[0], op=_sum_op()) / self._window[1]
+        self._window = [0.0, 0.0]
+        return force
 
     def log_line(self, row) -> str:
         forces = ", ".join(f"{k[:-8]} {row[k]:.4g} N" for k in row if k.endswith("_force_N"))
@@ -199,6 +227,7 @@ class ExplicitSimulation(Simulation):
                 f"safety factor cut to {d.settings.time_step_safety:.3g} ({self.increments} output rows kept). "
                 "Check the mass scaling, the contact penalty and the tool set-up.")
         d.restore_snapshot(snapshot)
+        self._window = [0.0, 0.0]
         d.settings.time_step_safety *= 0.5
         d.update_stable_step()
         self._force_sums[:] = 0.0
