@@ -170,6 +170,7 @@ class LayeredBending:
         self.laws = list(laws)
         self.node_layer = np.asarray(node_layer)
         self.is_linear = all(law is None or law.is_linear for law in self.laws)
+        self.rate_dependent = any(getattr(law, "rate_dependent", False) for law in self.laws)
         # every ply linear orthotropic: one evaluation for all nodes (D is nodal already); this is
         # evaluated once per explicit step, where the per-layer selections cost more than the law
         self._orthotropic = bool(self.laws) and all(type(law) is OrthotropicBending for law in self.laws)

@@ -133,6 +133,10 @@ class ViscousBending(OrthotropicBending):
     def is_linear(self) -> bool:  # the tangent D + eta_b/dt changes with dt
         return self.viscosity == 0.0
 
+    @property
+    def rate_dependent(self) -> bool:  # evaluate() without kappa_prev gives the elastic part
+        return self.viscosity > 0.0
+
     def evaluate(self, kappa: np.ndarray, D: np.ndarray, kappa_prev=None, dt=None):
         W, mu, H = super().evaluate(kappa, D)
         if self.viscosity == 0.0 or kappa_prev is None or not dt:

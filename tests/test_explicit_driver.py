@@ -19,9 +19,9 @@ from drape_fenicsx.case.build import build_simulation
 from drape_fenicsx.tools import Plane, Tool
 
 
-def _ply(comm, size=(60.0, 40.0), h=10.0, angles=(0.0, 90.0), z_bottom=-0.25, weight=700.0):
+def _ply(comm, size=(60.0, 40.0), h=10.0, angles=(0.0, 90.0), z_bottom=-0.25, weight=700.0, bending=None):
     mat = WovenFabric((FibreTension(500.0, compression_factor=1.0), FibreTension(500.0, compression_factor=1.0)),
-                      ShearLaw((0.5,)), bending=OrthotropicBending(5.0, 5.0))
+                      ShearLaw((0.5,)), bending=bending or OrthotropicBending(5.0, 5.0))
     layers = [Layer("ply", mat, 0.5, angles, areal_weight_g_m2=weight)]
     msh, cells, facets, _ = stack_mesh(comm, layers, rectangle_outline(*size), h)
     return Laminate(msh, cells, layers, z_bottom=z_bottom, facet_tags=facets)
@@ -56,6 +56,40 @@ def test_free_vibration_conserves_energy():
         kinetic.append(ke)
     assert max(abs(t - e0) for t in totals) / e0 < 1e-3
     assert max(kinetic) > 0.2 * e0  # it vibrates: energy moves between the two
+
+
+def test_work_balance_holds_with_bending_viscosity():
+    """The ply of the free-vibration test with a bending viscosity (the viscous bending of the UD
+    preform law): the vibration decays, and stored + kinetic + dissipated energy stays at the
+    initial energy (to 1e-3 of it over 10,000 steps), with the viscous work booked as dissipation
+    (the viscous moment is not stored energy). Booked as stored energy, as it was before, the
+    viscous work is missing from the balance: an error of 10 % here."""
+    from drape_fenicsx.materials_ud import ViscousBending
+
+    ply = _ply(MPI.COMM_WORLD, bending=ViscousBending(5.0, 5.0, viscosity=0.5))
+    model = FormingModel(ply, [], damping=0.0, mass_scaling=0.0)
+    drv = ExplicitDriver(model, ExplicitSettings(mass_scaling=100.0, time_step_safety=0.9))
+    assert drv.forces.bending.rate_dependent
+    X = ply.reference_points()
+    u = ply.u.x.array.reshape(-1, 3)
+    u[:, 2] = 0.5 * np.cos(np.pi * X[:, 0] / 60.0)
+    ply.u.x.scatter_forward()
+    drv.start()
+    e0 = drv.forces.internal_energy()
+    n = drv.layout.n_owned
+    dt = 0.05 * drv.dt_stable  # (the integrator's own energy error is O(dt^2): 7e-4 at 0.1 dt_stable)
+    for _ in range(9999):
+        drv.step(dt)
+    stored = drv.forces.internal_energy()  # at u_n; the last step books the work centred at t_n
+    v_before = drv.v[:n].copy()
+    drv.step(dt)
+    v_n = 0.5 * (v_before + drv.v[:n])  # (as in the free-vibration test)
+    kinetic = drv.layout.sum(0.5 * (drv.mass[:n, None] * v_n**2).sum())
+    eb = drv.energy_balance()
+    dissipated = -eb["external_work_Nmm"]  # the viscous work is booked with the body terms
+    print(f"e0 {e0:.4g}, stored {stored:.4g}, kinetic {kinetic:.4g}, viscous {dissipated:.4g} N mm")
+    assert dissipated > 0.1 * e0  # the viscosity acts
+    assert abs(stored + kinetic + dissipated - e0) < 1e-3 * e0
 
 
 def test_step_above_the_stable_limit_is_refused():

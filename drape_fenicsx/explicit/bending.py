@@ -97,6 +97,8 @@ class NumpyBending:
         self.energy_density = np.zeros(n)
         self.mu = np.zeros((n, 3))
         self.dt = 1.0
+        self.rate_dependent = bool(getattr(law, "rate_dependent", False))
+        self.mu_rate = np.zeros((n, 3))
         # scatter helpers: edge -> its two nodes, cell -> its three nodes
         self._n_cells = n_cells
 
@@ -115,10 +117,24 @@ class NumpyBending:
         return h / self.m[:, None]
 
     def update(self, x):
-        """Curvatures, energy density and moments at positions x."""
+        """Curvatures, energy density and moments at positions x. A rate-dependent law (bending
+        viscosity) is split: ``energy_density`` is the stored (elastic) part, ``mu_rate`` the
+        moment beyond the elastic one, whose work is dissipated (the driver books it apart)."""
         self.kappa = self.curvatures(x)
         W, mu, _ = self.law.evaluate(self.kappa, self.D, kappa_prev=self.kappa_prev, dt=self.dt)
-        self.energy_density, self.mu = W, np.ascontiguousarray(mu)
+        self.mu = np.ascontiguousarray(mu)
+        if self.rate_dependent:
+            W, mu_elastic, _ = self.law.evaluate(self.kappa, self.D)
+            self.mu_rate = self.mu - mu_elastic
+        self.energy_density = W
+
+    def add_rate_force(self, f):
+        """f += the part of the last ``add_force`` that comes from ``mu_rate`` (rate-dependent
+        laws only; ghost rows as in ``add_force``)."""
+        G = np.zeros((self._n_cells + int(self.clamped), 3, 2))
+        _edge_force(self.edge_nodes, self.edge_cells, self.nu, self.edge_length, *self._frames,
+                    np.ascontiguousarray(self.mu_rate), G)
+        _cell_force(self.layout.cell_nodes, self.grad_N, G, f)
 
     def energy(self) -> float:
         n = self.layout.n_owned

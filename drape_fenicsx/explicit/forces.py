@@ -126,7 +126,8 @@ class ExplicitForces:
 
         Each group's part is kept in ``self.parts`` (owned rows) for the work bookkeeping:
         elastic (membrane energy, bending), body (gravity, follower pressure, viscous and
-        rate terms of the membrane, stage hold springs), damping, tools, ply_contact.
+        rate terms of the membrane and of the bending, stage hold springs), damping, tools,
+        ply_contact.
         velocity: nodal velocity for the contact damping (n_local, 3) or None.
         """
         m, lay = self.model, self.layout
@@ -155,6 +156,13 @@ class ExplicitForces:
                 term.add_residual(E)
             lay.add_ghosts_to_owners(E)
             P["body"][:] = E[:n]
+        if self.bending is not None and self.bending.rate_dependent:
+            # bending viscosity: its force is dissipative, booked with the membrane rate terms
+            E[:] = 0.0
+            self.bending.add_rate_force(E)
+            lay.add_ghosts_to_owners(E)
+            P["elastic"] -= E[:n]
+            P["body"] += E[:n]
         if self.gravity is not None:
             P["body"] += self.gravity[:n]
         if self.hold is not None:
