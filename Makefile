@@ -21,7 +21,7 @@ $(STAMP): requirements.txt pyproject.toml
 # the default case: the double dome, [0/90/0] stack, full stroke, explicit scheme on 2 ranks.
 # DD_H = element size in mm (README "Two commands" gives the cost of each size; DD_H=5 is the
 # benchmark mesh). demo-implicit: the same case with the implicit (Newton) solver.
-DD_H ?= 15
+DD_H ?= 10
 demo: $(STAMP)
 	$(MPIRUN) -n $(NP) $(PY) demos/double_dome_explicit.py $(DD_H)
 

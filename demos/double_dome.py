@@ -28,7 +28,7 @@
 #
 # ```bash
 # mpirun -n 2 python demos/double_dome.py            # 5 mm elements, the benchmark case
-# mpirun -n 2 python demos/double_dome.py 20         # coarse: `make demo`, about a minute
+# mpirun -n 2 python demos/double_dome.py 20         # coarse: `make demo-implicit`, about a minute
 # DRAPE_DEMO_QUICK=1 python demos/double_dome.py     # 25 mm, first 15 mm of the stroke (tests)
 # ```
 #

@@ -32,7 +32,7 @@
 #   closed; its converged state is the result, and the report says what it changed.
 #
 # ```bash
-# mpirun -n 2 python demos/double_dome_explicit.py                # 15 mm: `make demo`
+# mpirun -n 2 python demos/double_dome_explicit.py                # 10 mm: `make demo`
 # mpirun -n 2 python demos/double_dome_explicit.py 5              # the 5 mm benchmark mesh
 # mpirun -n 2 python demos/double_dome_explicit.py 10 demos/double_dome_45_90_45.toml
 # DRAPE_DEMO_QUICK=1 python demos/double_dome_explicit.py         # 25 mm, part of the stroke (tests)
@@ -57,7 +57,7 @@ here = Path(__file__).resolve().parent
 case_file = Path(sys.argv[2]) if len(sys.argv) > 2 else here / "double_dome.toml"
 case = load_case(case_file)
 out = Path("results").resolve() / f"{case.name}_explicit_demo"
-changes = {"output.directory": str(out), "solver.scheme": "explicit", "mesh.element_size_mm": 15.0}
+changes = {"output.directory": str(out), "solver.scheme": "explicit", "mesh.element_size_mm": 10.0}
 if case.solver.explicit.mass_scaling is None:
     changes["solver.explicit.mass_scaling"] = 1000.0
 if os.environ.get("DRAPE_DEMO_QUICK") == "1":  # reduced size: coarse mesh, part of the stroke
