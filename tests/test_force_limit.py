@@ -49,8 +49,8 @@ def _limit_between_rows(history, fraction=0.6):
 
 @pytest.mark.parametrize("explicit", [False, True], ids=["implicit", "explicit"])
 def test_the_stroke_stops_at_the_first_increment_over_the_force_limit(tmp_path, explicit):
-    _, full = _run(tmp_path / "full", MPI.COMM_SELF, explicit=explicit)
-    rows = _history(tmp_path / "full")
+    full_sim, full = _run(tmp_path / "full", MPI.COMM_SELF, explicit=explicit)
+    rows = full_sim.history
     assert full["stroke_force_limit"] is None
     limit, last = _limit_between_rows(rows)
 
@@ -88,13 +88,6 @@ def test_a_limit_above_the_peak_force_changes_nothing(tmp_path):
     assert s["stroke_mm"] == pytest.approx(full["stroke_mm"])
     assert s["max_shear_angle_deg"] == pytest.approx(full["max_shear_angle_deg"], rel=1e-9)
     assert "not reached" in (tmp_path / "high" / "report.md").read_text()
-
-
-def _history(folder):
-    import csv
-
-    with open(folder / "history.csv") as f:
-        return [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(f)]
 
 
 @pytest.mark.mpi

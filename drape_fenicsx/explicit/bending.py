@@ -131,10 +131,7 @@ class NumpyBending:
     def add_rate_force(self, f):
         """f += the part of the last ``add_force`` that comes from ``mu_rate`` (rate-dependent
         laws only; ghost rows as in ``add_force``)."""
-        G = np.zeros((self._n_cells + int(self.clamped), 3, 2))
-        _edge_force(self.edge_nodes, self.edge_cells, self.nu, self.edge_length, *self._frames,
-                    np.ascontiguousarray(self.mu_rate), G)
-        _cell_force(self.layout.cell_nodes, self.grad_N, G, f)
+        self._add_moment_force(np.ascontiguousarray(self.mu_rate), f)
 
     def energy(self) -> float:
         n = self.layout.n_owned
@@ -143,8 +140,13 @@ class NumpyBending:
     def add_force(self, f):
         """f += R (n_local, 3) of the last ``update``; contributions to ghost rows are left in
         the ghost rows (the caller adds them to their owners)."""
+        self._add_moment_force(self.mu, f)
+
+    def _add_moment_force(self, mu, f):
+        """f += the nodal forces of the nodal moments mu at the frames of the last ``update``
+        (linear in mu)."""
         G = np.zeros((self._n_cells + int(self.clamped), 3, 2))  # (the clamp cell's row is dropped)
-        _edge_force(self.edge_nodes, self.edge_cells, self.nu, self.edge_length, *self._frames, self.mu, G)
+        _edge_force(self.edge_nodes, self.edge_cells, self.nu, self.edge_length, *self._frames, mu, G)
         _cell_force(self.layout.cell_nodes, self.grad_N, G, f)
 
 
