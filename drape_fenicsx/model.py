@@ -7,8 +7,8 @@ Incremental potential of the blank per step (per unit reference area):
     R  = dPi/du - sum_tools int (p n + t_friction) . v + [int p_load (g1 x g2) . v] + [R_ply-ply]
 
 Each bracket is one term of ``model.terms`` (``drape_fenicsx.terms``): ``MembraneTerm``,
-``GravityTerm``, ``DampingTerm``, ``InertiaTerm``, ``StageHoldTerm``, one ``ToolContact`` per
-tool, ``FollowerPressureTerm``, the ``BendingOperator``, ``PlyContact`` and the process add-ons
+``GravityTerm``, ``DampingTerm``, ``InertiaTerm``, ``PseudoTimeTerm`` (``pseudo_time=True``),
+``StageHoldTerm``, one ``ToolContact`` per tool, ``FollowerPressureTerm``, the ``BendingOperator``, ``PlyContact`` and the process add-ons
 (``extras``). ``model.residual`` is the sum of the terms' UFL residuals (ply-ply contact is
 assembled by the solver, outside UFL); every term owns its state and its increment hooks.
 
@@ -38,7 +38,7 @@ from mpi4py import MPI
 from drape_fenicsx.bending_operator import BendingOperator
 from drape_fenicsx.forms import contact
 from drape_fenicsx.terms import (DampingTerm, FollowerPressureTerm, GravityTerm, InertiaTerm, MembraneTerm,
-                                 StageHoldTerm, State, ToolContact)
+                                 PseudoTimeTerm, StageHoldTerm, State, ToolContact)
 
 
 @dataclass
@@ -77,7 +77,8 @@ class FormingModel:
     def __init__(self, ply, tools, *, gravity=None, damping=1e-6, friction_regularisation=0.01,
                  penalty_factor=0.1, pressure=None, clamp_tag=None, dirichlet=(), bending=True,
                  predictor=True, ply_ply_law=None, ply_ply_friction=0.2, friction_model="regularised",
-                 jit_options=None, extras=(), friction_regularisation_rate=None, mass_scaling=0.0):
+                 jit_options=None, extras=(), friction_regularisation_rate=None, mass_scaling=0.0,
+                 pseudo_time=False):
         if friction_model not in ("return_mapping", "regularised"):
             raise ValueError("friction_model must be 'return_mapping' or 'regularised'")
         self.ply, self.tools = ply, list(tools)
@@ -111,7 +112,11 @@ class FormingModel:
         self.damping_term = DampingTerm(ply, damping, dt, v, jit) if damping > 0 else None
         self.inertia_term = (InertiaTerm(ply, mass_scaling, dt, v, lambda: self.velocity, jit)
                              if mass_scaling > 0 and ply.has_mass else None)
-        terms += [t for t in (self.gravity_term, self.damping_term, self.inertia_term) if t is not None]
+        # springs to the last pseudo-time state (zero stiffness unless a continuation to
+        # equilibrium sets it: explicit/equilibrium.py)
+        self.pseudo_time_term = PseudoTimeTerm(ply, v) if pseudo_time else None
+        terms += [t for t in (self.gravity_term, self.damping_term, self.inertia_term, self.pseudo_time_term)
+                  if t is not None]
         if staged:
             terms.append(StageHoldTerm(ply, self.auto_penalty(1.0), v))
         self.tool_terms = [ToolContact(t, ply, v, dt, k_n=t.penalty if t.penalty is not None

@@ -41,8 +41,9 @@ def build_explicit_simulation(case, comm=MPI.COMM_WORLD, *, output_dir=None, wri
     if blank is None:
         blank = build_blank(case, comm, materials)
     # the driver integrates inertia itself (lumped mass) and needs no Newton predictor; friction
-    # is regularised in slip rate, so that it does not depend on the (tiny) explicit step
-    model = build_model(case, blank, tools, extras, mass_scaling=0.0, predictor=False,
+    # is regularised in slip rate, so that it does not depend on the (tiny) explicit step; the
+    # pseudo-time springs serve the equilibrium check
+    model = build_model(case, blank, tools, extras, mass_scaling=0.0, predictor=False, pseudo_time=True,
                         friction_regularisation_rate=explicit_friction_rate(case))
     s, e = case.solver, case.solver.explicit
     driver = ExplicitDriver(model, explicit_settings(case))

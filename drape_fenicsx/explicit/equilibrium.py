@@ -10,9 +10,21 @@ one quasi-static increment with the tools at rest:
 * at the end of the stroke (the trust check): Newton from the explicit state. The report gives
   the residual before (the out-of-balance force of the explicit state, N) and after, the change
   of the maximum shear angle and of the draw-in the equilibration causes, and the equilibrated
-  state becomes the result of the run. A Newton that does not converge is retried with the
-  increment cut to a quarter (twice by default); if none converges the explicit state stays the
-  result and the report says so.
+  state becomes the result of the run. A Newton that does not converge from the explicit state
+  is followed by a continuation in pseudo time (below); if that does not reach equilibrium
+  either, the explicit state stays the result and the report says so.
+
+Continuation in pseudo time (pseudo-transient continuation, Kelley & Keyes 1998, with the
+switched evolution relaxation of Mulder & van Leer 1985): the same increment, but each pseudo
+step solves R(u) + k (u - u_a) = 0 by Newton, u_a the state of the step before (the
+``PseudoTimeTerm`` of the model). A stiff k makes each step a small, well-posed move (the
+proximal point of backward Euler in pseudo time); k follows the static residual,
+k_n+1 = k_n |R_n| / |R_n-1|, and is at least halved after a step that lowered |R| and took
+Newton at most 5 iterations, so that it vanishes as the state comes to rest; below 1e-6 of its start value the
+step is plain Newton. The continuation ends at rest: when a plain Newton step converges or
+the static residual |R| is below the residual the implicit solver accepts for an increment
+(``[solver] relaxed_residual_N``). A step that fails is retried with 10 k. Friction keeps its history through
+the steps: the slip of the increment is measured from the explicit state in all of them.
 
 Friction in such an increment: the slip starts at zero, so the friction forces of the explicit
 state (which slid) first vanish and are rebuilt as stick forces from the small slips Newton
@@ -33,10 +45,10 @@ class ImplicitEquilibrium:
     """Quasi-static increments with the tools at rest, by the implicit solver of ``model``."""
 
     def __init__(self, model, petsc_options=None, dt: float = 0.01, relaxed_residual: float = 1e-3,
-                 cutbacks: int = 2):
+                 pseudo_steps: int = 60):
         self.model = model
         self.dt = float(dt)
-        self.cutbacks = int(cutbacks)  # retries of the final check at dt / 4, dt / 16, ...
+        self.pseudo_steps = int(pseudo_steps)  # most pseudo-time steps of the final check
         self.petsc_options = dict(petsc_options or {})
         self.relaxed_residual = float(relaxed_residual)
         self._solver = None
@@ -58,59 +70,119 @@ class ImplicitEquilibrium:
         b.destroy()
         return float(norm)
 
-    def solve_at_rest(self, t: float) -> dict:
-        """Newton for one increment at time t from the current state, tools held at their
-        travel (force-controlled ones solved); the state is left converged (or restored)."""
+    def _hold(self, t: float):
+        """One increment ending at t from the current state, at rest, tools held at their
+        travel (force-controlled ones solved): the increment of both checks."""
         model = self.model
-        t0 = time.perf_counter()
-        u0 = model.ply.u.x.array.copy()
-        model.start_from(u0)  # at rest: no predictor, no velocity
+        model.start_from(model.ply.u.x.array.copy())  # at rest: no predictor, no velocity
         travel = {tt.name: float(tt.s.value) for tt in model.tool_terms}
         for tt in model.tool_terms:
             tt.s_accepted, tt.velocity, tt.time = float(tt.s.value), 0.0, t - self.dt
         model.time = t - self.dt
-        solver = self.solver
         model.set_increment(t, self.dt)
         for tt in model.tool_terms:  # held where they are (the start of the increment)
             if tt.tool.control == "displacement":
                 tt.s.value = travel[tt.name]
-        before = self.residual_norm()
-        ok, its, reason = solver.solve()
-        report = {"converged": bool(ok), "newton_iterations": int(its), "reason": int(reason),
-                  "increment_s": self.dt, "residual_before_N": before}
-        if ok:
+        return travel
+
+    def _put(self, u, travel):
+        """Back to nodal state u and tool travels ``travel`` (a force-controlled travel is a
+        Newton unknown too)."""
+        model = self.model
+        model.ply.u.x.array[:] = u
+        model.ply.u.x.scatter_forward()
+        for tt in model.tool_terms:
+            tt.s.value = travel[tt.name]
+
+    def _end(self, t: float, u0, report: dict, t0: float) -> dict:
+        model = self.model
+        if report["converged"]:
             report["residual_after_N"] = self.residual_norm()
             du = (model.ply.u.x.array - u0).reshape(-1, 3)[: model.ply.V.dofmap.index_map.size_local]
             report["max_displacement_change_mm"] = model.comm.allreduce(
                 float(np.linalg.norm(du, axis=1).max(initial=0.0)), op=MPI.MAX)
         else:
-            model.ply.u.x.array[:] = u0
-            model.ply.u.x.scatter_forward()
-            for tt in model.tool_terms:  # (a force-controlled travel is a Newton unknown too)
-                tt.s.value = travel[tt.name]
             report["residual_after_N"] = math.nan
         model.ply.u_prev.x.array[:] = model.ply.u.x.array
         model.time = t
         report["wall_time_s"] = time.perf_counter() - t0
         return report
 
+    def solve_at_rest(self, t: float) -> dict:
+        """Newton for one increment at time t from the current state, tools held at their
+        travel (force-controlled ones solved); the state is left converged (or restored)."""
+        t0 = time.perf_counter()
+        u0 = self.model.ply.u.x.array.copy()
+        travel = self._hold(t)
+        before = self.residual_norm()
+        ok, its, reason = self.solver.solve()
+        report = {"converged": bool(ok), "newton_iterations": int(its), "reason": int(reason),
+                  "increment_s": self.dt, "residual_before_N": before}
+        if not ok:
+            self._put(u0, travel)
+        return self._end(t, u0, report, t0)
+
+    def solve_by_continuation(self, t: float) -> dict:
+        """The increment of ``solve_at_rest`` reached by continuation in pseudo time (module
+        docstring); the state is left at equilibrium, or restored when it is not reached."""
+        model, solver = self.model, self.solver
+        pt = model.pseudo_time_term
+        t0 = time.perf_counter()
+        u0 = model.ply.u.x.array.copy()
+        travel0 = self._hold(t)
+        r_prev = before = self.residual_norm()
+        k = k0 = model.auto_penalty(1.0)  # as stiff as the tool contact: the first moves are small
+        k_last, steps, ok = k, [], False
+        try:
+            for _ in range(self.pseudo_steps):
+                anchor = model.ply.u.x.array.copy()
+                travel = {tt.name: float(tt.s.value) for tt in model.tool_terms}
+                pt.anchor.x.array[:] = anchor
+                pt.stiffness.value = k
+                ok_k, its, _ = solver.solve()
+                pt.stiffness.value = 0.0
+                if not ok_k:
+                    self._put(anchor, travel)
+                    steps.append({"stiffness_N_mm3": k, "newton_iterations": int(its), "converged": False})
+                    k = 10.0 * (k if k > 0 else k_last)
+                    continue
+                r = self.residual_norm()
+                steps.append({"stiffness_N_mm3": k, "newton_iterations": int(its), "converged": True,
+                              "residual_N": r})
+                # at rest: a plain Newton step converged, or the static residual is as small as
+                # the implicit solver accepts at the end of an increment
+                if k == 0.0 or r <= max(self.relaxed_residual, solver.atol):
+                    ok = True
+                    break
+                # SER, and at least halved after an easy step (a slowly creeping soft mode
+                # would otherwise keep k, and the steps short, for ever)
+                ratio = min(max(r / r_prev, 0.1), 10.0)
+                k_last = k
+                k *= min(ratio, 0.5) if (its <= 5 and ratio < 1.0) else ratio
+                if k < 1e-6 * k0:
+                    k = 0.0
+                r_prev = r
+        finally:
+            pt.stiffness.value = 0.0
+        report = {"converged": ok, "newton_iterations": sum(st["newton_iterations"] for st in steps),
+                  "pseudo_time_steps": steps, "increment_s": self.dt, "residual_before_N": before}
+        if not ok:
+            self._put(u0, travel0)
+        return self._end(t, u0, report, t0)
+
     def final_check(self, sim) -> dict:
         """The end-of-run check of an ``ExplicitSimulation`` (module docstring)."""
         model, driver = self.model, sim.driver
         before = {"max_shear_angle_deg": model.max_shear_angle_deg(), "draw_in": sim.draw_in.update()}
-        # a Newton that fails is cut back like an implicit increment: a shorter increment makes
-        # the regularised stick and the inertia stiffer, which Newton from a dynamic state needs
-        dt0, attempts, t_start = self.dt, [], time.perf_counter()
-        try:
-            for k in range(self.cutbacks + 1):
-                self.dt = dt0 / 4**k
-                report = self.solve_at_rest(driver.time)
-                attempts.append({"increment_s": self.dt, "converged": report["converged"],
-                                 "newton_iterations": report["newton_iterations"]})
-                if report["converged"]:
-                    break
-        finally:
-            self.dt = dt0
+        t_start = time.perf_counter()
+        report = self.solve_at_rest(driver.time)
+        attempts = [{"method": "Newton", "converged": report["converged"],
+                     "newton_iterations": report["newton_iterations"]}]
+        if not report["converged"] and model.pseudo_time_term is not None:
+            report = self.solve_by_continuation(driver.time)
+            attempts.append({"method": "pseudo-time continuation", "converged": report["converged"],
+                             "newton_iterations": report["newton_iterations"],
+                             "steps": len(report["pseudo_time_steps"])})
         report["attempts"] = attempts
         report["wall_time_s"] = time.perf_counter() - t_start
         if report["converged"]:

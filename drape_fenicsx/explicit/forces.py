@@ -31,7 +31,7 @@ from drape_fenicsx.explicit.layout import NodalLayout
 from drape_fenicsx.explicit.ply_contact import ExplicitPlyContact
 from drape_fenicsx.explicit.tool_contact import ExplicitToolContact
 from drape_fenicsx.explicit.woven_membrane import WovenMembraneForces, kernel_applies
-from drape_fenicsx.terms import DampingTerm, GravityTerm, InertiaTerm, StageHoldTerm
+from drape_fenicsx.terms import DampingTerm, GravityTerm, InertiaTerm, PseudoTimeTerm, StageHoldTerm
 
 
 def membrane_residuals(membrane, sections=None):
@@ -95,6 +95,8 @@ class ExplicitForces:
                 continue
             if isinstance(term, InertiaTerm):
                 continue  # the explicit driver integrates the mass itself
+            if isinstance(term, PseudoTimeTerm):
+                continue  # only the implicit equilibrium check gives it a stiffness
             if isinstance(term, GravityTerm):  # constant in u: assembled once
                 g = fem.assemble_vector(fem.form(term.residual, jit_options=jit))
                 g.scatter_reverse(la.InsertMode.add)

@@ -8,6 +8,7 @@ degree 1, damping, inertia and hold springs the vertex rule):
     damping    Pi = c/(2 dt) |u - u_n|^2                        (c N s/mm^3)
     inertia    Pi = s m_A/(2 dt^2) |u - u_n - dt v_n|^2         (s: mass scaling)
     hold       Pi = k/2 (1 - a) |u|^2                           (a: 1 on active plies, 0 on held ones)
+    pseudo     Pi = k/2 |u - u_a|^2                             (k N/mm^3, u_a the last pseudo-time state)
     pressure   R  = p(t) (g1 x g2) . v                          (force -p n dA, p MPa)
 """
 
@@ -100,6 +101,26 @@ class StageHoldTerm(Term):
         u = blank.u
         self.potential = 0.5 * self.stiffness * (1.0 - self.activity) * ufl.dot(u, u) * dx_vertex(blank.mesh)
         self.residual = ufl.derivative(self.potential, u, v)
+
+
+class PseudoTimeTerm(Term):
+    """Springs ``stiffness`` (a Constant, N/mm^3; zero unless set) to an anchor state ``anchor``.
+
+    The pseudo-time term of a continuation towards equilibrium (``explicit/equilibrium.py``):
+    each pseudo step solves R(u) + k (u - u_a) = 0 with u_a the state of the step before, the
+    proximal regularisation of backward Euler in pseudo time with a mass k dtau^2. It leaves
+    the friction history (``u_prev``) alone, and with k = 0 the model is the quasi-static one.
+    The explicit driver does not evaluate it.
+    """
+
+    name = "pseudo_time"
+
+    def __init__(self, blank, v):
+        self.stiffness = fem.Constant(blank.mesh, 0.0)
+        self.anchor = fem.Function(blank.V, name="pseudo_time_anchor")
+        d = blank.u - self.anchor
+        self.potential = 0.5 * self.stiffness * ufl.dot(d, d) * dx_vertex(blank.mesh)
+        self.residual = ufl.derivative(self.potential, blank.u, v)
 
 
 class FollowerPressureTerm(Term):

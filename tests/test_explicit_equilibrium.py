@@ -1,0 +1,110 @@
+"""The implicit equilibrium check of explicit runs: Newton, then continuation in pseudo time.
+
+A heavy strip clamped at one end is released flat under its own weight: far from its hanging
+equilibrium, where plain Newton for one increment at rest does not converge. The continuation
+in pseudo time must reach the static state that the implicit cantilever test finds by load
+increments (the same discrete energy), and leave the residual of the quasi-static model (the
+pseudo-time springs at zero) below the solver's tolerance.
+"""
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from drape_fenicsx.characterisation.cantilever import CantileverTest
+from drape_fenicsx.explicit.equilibrium import ImplicitEquilibrium
+from drape_fenicsx.materials import FibreTension, OrthotropicBending, ShearLaw, WovenFabric
+from drape_fenicsx.meshes.blank import BOUNDARY_TAGS, structured_rectangle
+from drape_fenicsx.model import DirichletCondition, FormingModel
+from drape_fenicsx.ply import Ply
+from drape_fenicsx.units import STANDARD_GRAVITY_MM_S2
+
+L, B, H, D = 60.0, 10.0, 5.0, 0.5  # strip length, width, element size (mm), bending (N mm)
+WEIGHT = 600.0  # g/m^2: a large deflection, about 30 % of the length
+
+
+def _strip_model(comm, pseudo_time=True):
+    mat = WovenFabric((FibreTension(2.0), FibreTension(2.0)), ShearLaw((0.05,)), bending=OrthotropicBending(D, D))
+    mesh, tags = structured_rectangle(comm, L, B, int(L / H), int(B / H), center=(0.5 * L, 0.5 * B))
+    ply = Ply(mesh, mat, 1.0, (0.0, 90.0), areal_weight_g_m2=WEIGHT, facet_tags=tags, name="strip")
+    clamp = DirichletCondition(lambda x: np.abs(x[0]) < 1e-9 * L, (0, 1, 2), name="clamp")
+    model = FormingModel(ply, [], gravity=(0.0, 0.0, -STANDARD_GRAVITY_MM_S2), dirichlet=[clamp],
+                         mass_scaling=0.0, damping=0.0, clamp_tag=BOUNDARY_TAGS["left"], pseudo_time=pseudo_time)
+    return mat, ply, model
+
+
+def _tip_deflection(ply, model) -> float:
+    comm = model.comm
+    n = ply.V.dofmap.index_map.size_local
+    tip = np.abs(ply.reference_points()[:n, 0] - L) < 1e-9
+    z = ply.u.x.array.reshape(-1, 3)[:n][tip, 2]
+    return -comm.allreduce(float(z.sum()), op=MPI.SUM) / comm.allreduce(int(tip.sum()), op=MPI.SUM)
+
+
+def test_pseudo_time_continuation_reaches_the_static_state_newton_misses():
+    comm = MPI.COMM_WORLD
+    mat, ply, model = _strip_model(comm)
+    reference = CantileverTest(mat, L, B, WEIGHT, thickness_mm=1.0, element_size_mm=H, increments=16,
+                               comm=comm).run().tip_deflection_mm[-1]
+    eq = ImplicitEquilibrium(model, dt=0.01, relaxed_residual=0.0)
+    newton = eq.solve_at_rest(0.01)
+    assert not newton["converged"]  # released flat, too far from rest for one Newton
+    assert np.all(ply.u.x.array == 0.0)  # and the state was restored
+    report = eq.solve_by_continuation(0.01)
+    tip = _tip_deflection(ply, model)
+    print(f"strip tip: continuation {tip:.10g} mm, load increments {reference:.10g} mm; "
+          f"{len(report['pseudo_time_steps'])} pseudo steps, {report['newton_iterations']} Newton iterations")
+    assert report["converged"]
+    assert reference > 0.25 * L
+    assert tip == pytest.approx(reference, rel=1e-5)
+    assert report["residual_after_N"] <= 1e-8 < 1e-4 < report["residual_before_N"]
+    assert model.pseudo_time_term.stiffness.value == 0.0  # the model is quasi-static again
+
+
+@pytest.mark.mpi
+def test_pseudo_time_continuation_on_two_ranks():
+    test_pseudo_time_continuation_reaches_the_static_state_newton_misses()
+
+
+def test_pseudo_time_springs_leave_the_quasi_static_residual_unchanged():
+    """At zero stiffness the term adds nothing; at k it adds k (u - u_a) at the vertices."""
+    from dolfinx import fem
+    from dolfinx.fem import petsc as fem_petsc
+
+    comm = MPI.COMM_WORLD
+    _, ply, model = _strip_model(comm)
+    _, ply0, model0 = _strip_model(comm, pseudo_time=False)
+    rng = np.random.default_rng(3)
+    u = 0.3 * rng.standard_normal(ply.u.x.array.shape)
+    for p in (ply, ply0):
+        p.u.x.array[:] = u
+        p.u_prev.x.array[:] = 0.0
+    pt = model.pseudo_time_term
+    vectors = []
+    for m, k in ((model, 0.0), (model0, 0.0), (model, 2.5)):
+        pt.stiffness.value = k
+        m.update_nonlinear_state()
+        b = fem_petsc.assemble_vector(fem.form(m.residual))
+        b.ghostUpdate()
+        vectors.append(b.array.copy())
+    pt.stiffness.value = 0.0
+    assert np.allclose(vectors[0], vectors[1], rtol=0, atol=1e-12 * np.abs(vectors[1]).max())
+    # the vertex rule: nodal area x k x (u - u_a), with u_a = 0 here
+    area = fem_petsc.assemble_vector(fem.form(ufl_one(ply)))
+    area.ghostUpdate()
+    extra = (vectors[2] - vectors[0]).reshape(-1, 3)
+    n = ply.V.dofmap.index_map.size_local
+    expected = 2.5 * area.array[:n, None] * u.reshape(-1, 3)[:n]
+    assert np.allclose(extra[:n], expected, rtol=1e-10, atol=1e-12)
+
+
+def ufl_one(ply):
+    """The lumped (vertex-rule) nodal area as a 1-form on the scalar P1 space."""
+    import basix.ufl
+    import ufl
+    from dolfinx import fem as dfem
+
+    from drape_fenicsx.forms.quadrature import dx_vertex
+
+    Q = dfem.functionspace(ply.mesh, basix.ufl.element("Lagrange", ply.mesh.basix_cell(), 1))
+    return ufl.TestFunction(Q) * dx_vertex(ply.mesh)
