@@ -10,9 +10,10 @@ one quasi-static increment with the tools at rest:
 * at the end of the stroke (the trust check): Newton from the explicit state. The report gives
   the residual before (the out-of-balance force of the explicit state, N) and after, the change
   of the maximum shear angle and of the draw-in the equilibration causes, and the equilibrated
-  state becomes the result of the run. A Newton that does not converge from the explicit state
-  is followed by a continuation in pseudo time (below); if that does not reach equilibrium
-  either, the explicit state stays the result and the report says so.
+  state becomes the result of the run. A Newton that does not converge is retried with the
+  increment cut to a quarter (twice by default), and then followed by a continuation in pseudo
+  time (below) at the full increment; if that does not reach equilibrium either, the explicit
+  state stays the result and the report says so.
 
 Continuation in pseudo time (pseudo-transient continuation, Kelley & Keyes 1998, with the
 switched evolution relaxation of Mulder & van Leer 1985): the same increment, but each pseudo
@@ -45,9 +46,10 @@ class ImplicitEquilibrium:
     """Quasi-static increments with the tools at rest, by the implicit solver of ``model``."""
 
     def __init__(self, model, petsc_options=None, dt: float = 0.01, relaxed_residual: float = 1e-3,
-                 pseudo_steps: int = 60):
+                 cutbacks: int = 2, pseudo_steps: int = 60):
         self.model = model
         self.dt = float(dt)
+        self.cutbacks = int(cutbacks)  # retries of the final check at dt / 4, dt / 16, ...
         self.pseudo_steps = int(pseudo_steps)  # most pseudo-time steps of the final check
         self.petsc_options = dict(petsc_options or {})
         self.relaxed_residual = float(relaxed_residual)
@@ -174,14 +176,24 @@ class ImplicitEquilibrium:
         """The end-of-run check of an ``ExplicitSimulation`` (module docstring)."""
         model, driver = self.model, sim.driver
         before = {"max_shear_angle_deg": model.max_shear_angle_deg(), "draw_in": sim.draw_in.update()}
-        t_start = time.perf_counter()
-        report = self.solve_at_rest(driver.time)
-        attempts = [{"method": "Newton", "converged": report["converged"],
-                     "newton_iterations": report["newton_iterations"]}]
+        # a Newton that fails is cut back like an implicit increment: a shorter increment makes
+        # the regularised stick stiffer, which Newton from a dynamic state may need; then the
+        # continuation in pseudo time, at the full increment
+        dt0, attempts, t_start = self.dt, [], time.perf_counter()
+        try:
+            for k in range(self.cutbacks + 1):
+                self.dt = dt0 / 4**k
+                report = self.solve_at_rest(driver.time)
+                attempts.append({"method": "Newton", "increment_s": self.dt, "converged": report["converged"],
+                                 "newton_iterations": report["newton_iterations"]})
+                if report["converged"]:
+                    break
+        finally:
+            self.dt = dt0
         if not report["converged"] and model.pseudo_time_term is not None:
             report = self.solve_by_continuation(driver.time)
-            attempts.append({"method": "pseudo-time continuation", "converged": report["converged"],
-                             "newton_iterations": report["newton_iterations"],
+            attempts.append({"method": "pseudo-time continuation", "increment_s": self.dt,
+                             "converged": report["converged"], "newton_iterations": report["newton_iterations"],
                              "steps": len(report["pseudo_time_steps"])})
         report["attempts"] = attempts
         report["wall_time_s"] = time.perf_counter() - t_start
@@ -189,9 +201,11 @@ class ImplicitEquilibrium:
             after = {"max_shear_angle_deg": model.max_shear_angle_deg(), "draw_in": sim.draw_in.update()}
             report["max_shear_change_deg"] = after["max_shear_angle_deg"] - before["max_shear_angle_deg"]
             report["draw_in_max_change_mm"] = after["draw_in"]["max_mm"] - before["draw_in"]["max_mm"]
-            report["result"] = "equilibrated state"
+            report["result"] = "equilibrated state" + (
+                f" (pseudo-time continuation, {len(report['pseudo_time_steps'])} steps)"
+                if "pseudo_time_steps" in report else "")
         else:
-            report["result"] = "explicit state (Newton did not converge)"
+            report["result"] = "explicit state (neither Newton nor the continuation reached equilibrium)"
         return report
 
     def destroy(self):

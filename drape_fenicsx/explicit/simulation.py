@@ -253,7 +253,7 @@ class ExplicitSimulation(Simulation):
             lines.append(f"implicit equilibrium check at the final state: converged {eq.get('converged')}, residual "
                          f"{_fmt(eq.get('residual_before_N'))} -> {_fmt(eq.get('residual_after_N'))} N, max shear "
                          f"{_fmt(eq.get('max_shear_change_deg'), '+.3g')} deg, max draw-in "
-                         f"{_fmt(eq.get('draw_in_max_change_mm'), '+.3g')} mm (the result is that state)")
+                         f"{_fmt(eq.get('draw_in_max_change_mm'), '+.3g')} mm; the result: {eq.get('result')}")
         return self.force_limit_line() + lines
 
     def summary(self, wall: float) -> dict:
