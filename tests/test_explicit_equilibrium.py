@@ -108,3 +108,19 @@ def ufl_one(ply):
 
     Q = dfem.functionspace(ply.mesh, basix.ufl.element("Lagrange", ply.mesh.basix_cell(), 1))
     return ufl.TestFunction(Q) * dx_vertex(ply.mesh)
+
+
+def test_bad_continuation_budget_names_the_key_and_range():
+    import tomllib
+
+    from conftest import REPO
+    from drape_fenicsx.case import parse_case
+    from drape_fenicsx.errors import CaseError
+
+    data = tomllib.loads((REPO / "demos" / "hemisphere.toml").read_text())
+    data["solver"].setdefault("explicit", {})["equilibrium_continuation_iterations"] = -1
+    with pytest.raises(CaseError) as info:
+        parse_case(data, "case.toml")
+    text = str(info.value)
+    assert "case.toml" in text and "[solver.explicit.equilibrium_continuation_iterations]" in text, text
+    assert "0 to 100000 Newton iterations" in text, text

@@ -197,6 +197,10 @@ class ExplicitSpec(Strict):
     initial_equilibrium: bool = True
     equilibrium_check: bool = True
     equilibrium_increment_s: float = Field(0.01, gt=0, le=10, **allowed("0 < dt <= 10 s"))
+    # when Newton (and its two cut-backs) fails at the end: a continuation in pseudo time with at
+    # most this many Newton iterations in all (0: none)
+    equilibrium_continuation_iterations: int = Field(400, ge=0, le=100000, **allowed(
+        "0 to 100000 Newton iterations (0: no continuation)"))
 
 
 class SolverSpec(Strict):

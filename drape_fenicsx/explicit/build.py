@@ -50,7 +50,8 @@ def build_explicit_simulation(case, comm=MPI.COMM_WORLD, *, output_dir=None, wri
     t_end = case.process.end_time_s or stroke_end_time(case)
     clock = ExplicitClock(t_end, e.output_rows)
     eq = ImplicitEquilibrium(model, s.petsc_options, dt=e.equilibrium_increment_s,
-                             relaxed_residual=s.relaxed_residual_N)
+                             relaxed_residual=s.relaxed_residual_N,
+                             pseudo_iterations=e.equilibrium_continuation_iterations)
     out = None
     if write:
         out = output_dir or case.output.directory or str(Path("results") / case.name)

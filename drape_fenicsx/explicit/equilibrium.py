@@ -19,13 +19,18 @@ Continuation in pseudo time (pseudo-transient continuation, Kelley & Keyes 1998,
 switched evolution relaxation of Mulder & van Leer 1985): the same increment, but each pseudo
 step solves R(u) + k (u - u_a) = 0 by Newton, u_a the state of the step before (the
 ``PseudoTimeTerm`` of the model). A stiff k makes each step a small, well-posed move (the
-proximal point of backward Euler in pseudo time); k follows the static residual,
-k_n+1 = k_n |R_n| / |R_n-1|, and is at least halved after a step that lowered |R| and took
-Newton at most 5 iterations, so that it vanishes as the state comes to rest; below 1e-6 of its start value the
-step is plain Newton. The continuation ends at rest: when a plain Newton step converges or
-the static residual |R| is below the residual the implicit solver accepts for an increment
-(``[solver] relaxed_residual_N``). A step that fails is retried with 10 k. Friction keeps its history through
-the steps: the slip of the increment is measured from the explicit state in all of them.
+proximal point of backward Euler in pseudo time); k follows the static residual, k_n+1 = k_n
+|R_n| / |R_n-1|, and is at least halved after a step that lowered |R| and took Newton at most 5
+iterations, so that it vanishes as the state comes to rest; below 1e-6 of its start value the
+step is plain Newton. The continuation ends at rest: when a plain Newton step converges or the
+static residual |R| is below the residual the implicit solver accepts for an increment
+(``[solver] relaxed_residual_N``). A step that fails is retried with 10 k, unless its last
+iterate lowered the static residual by 10 % (then it is kept, the next step starts there with 2
+k). At most 60 steps and 400 Newton iterations (``pseudo_steps``, ``pseudo_iterations``:
+``[solver.explicit] equilibrium_continuation_iterations``). When the continuation ends without
+reaching rest, the explicit state is restored and the lowest static residual it reached is
+reported. Friction keeps its history through the steps: the slip of the increment is measured
+from the explicit state in all of them.
 
 Friction in such an increment: the slip starts at zero, so the friction forces of the explicit
 state (which slid) first vanish and are rebuilt as stick forces from the small slips Newton
@@ -46,11 +51,12 @@ class ImplicitEquilibrium:
     """Quasi-static increments with the tools at rest, by the implicit solver of ``model``."""
 
     def __init__(self, model, petsc_options=None, dt: float = 0.01, relaxed_residual: float = 1e-3,
-                 cutbacks: int = 2, pseudo_steps: int = 60):
+                 cutbacks: int = 2, pseudo_steps: int = 60, pseudo_iterations: int = 400):
         self.model = model
         self.dt = float(dt)
         self.cutbacks = int(cutbacks)  # retries of the final check at dt / 4, dt / 16, ...
-        self.pseudo_steps = int(pseudo_steps)  # most pseudo-time steps of the final check
+        self.pseudo_steps = int(pseudo_steps)  # most pseudo-time steps of the final check ...
+        self.pseudo_iterations = int(pseudo_iterations)  # ... and most Newton iterations in them
         self.petsc_options = dict(petsc_options or {})
         self.relaxed_residual = float(relaxed_residual)
         self._solver = None
@@ -132,11 +138,13 @@ class ImplicitEquilibrium:
         t0 = time.perf_counter()
         u0 = model.ply.u.x.array.copy()
         travel0 = self._hold(t)
-        r_prev = before = self.residual_norm()
+        r_prev = r_best = before = self.residual_norm()
         k = k0 = model.auto_penalty(1.0)  # as stiff as the tool contact: the first moves are small
         k_last, steps, ok = k, [], False
         try:
             for _ in range(self.pseudo_steps):
+                if sum(st["newton_iterations"] for st in steps) >= self.pseudo_iterations:
+                    break
                 anchor = model.ply.u.x.array.copy()
                 travel = {tt.name: float(tt.s.value) for tt in model.tool_terms}
                 pt.anchor.x.array[:] = anchor
@@ -144,11 +152,22 @@ class ImplicitEquilibrium:
                 ok_k, its, _ = solver.solve()
                 pt.stiffness.value = 0.0
                 if not ok_k:
-                    self._put(anchor, travel)
-                    steps.append({"stiffness_N_mm3": k, "newton_iterations": int(its), "converged": False})
-                    k = 10.0 * (k if k > 0 else k_last)
+                    # an unconverged step that still lowered the static residual is kept (the
+                    # next step starts from it); otherwise back, with a stiffer k
+                    finite = model.comm.allreduce(bool(np.all(np.isfinite(model.ply.u.x.array))), op=MPI.LAND)
+                    r = self.residual_norm() if finite and solver.last_domain_error is None else math.nan
+                    kept = bool(r < 0.9 * r_prev)
+                    steps.append({"stiffness_N_mm3": k, "newton_iterations": int(its), "converged": False,
+                                  "kept": kept, "residual_N": r if kept else None})
+                    if kept:  # and a stiffer k for the next step, which was hard
+                        r_prev = r_best = min(r_best, r)
+                        k = 2.0 * (k if k > 0 else k_last)
+                    else:
+                        self._put(anchor, travel)
+                        k = 10.0 * (k if k > 0 else k_last)
                     continue
                 r = self.residual_norm()
+                r_best = min(r_best, r)
                 steps.append({"stiffness_N_mm3": k, "newton_iterations": int(its), "converged": True,
                               "residual_N": r})
                 # at rest: a plain Newton step converged, or the static residual is as small as
@@ -167,7 +186,8 @@ class ImplicitEquilibrium:
         finally:
             pt.stiffness.value = 0.0
         report = {"converged": ok, "newton_iterations": sum(st["newton_iterations"] for st in steps),
-                  "pseudo_time_steps": steps, "increment_s": self.dt, "residual_before_N": before}
+                  "pseudo_time_steps": steps, "increment_s": self.dt, "residual_before_N": before,
+                  "lowest_residual_N": r_best}
         if not ok:
             self._put(u0, travel0)
         return self._end(t, u0, report, t0)
@@ -190,7 +210,7 @@ class ImplicitEquilibrium:
                     break
         finally:
             self.dt = dt0
-        if not report["converged"] and model.pseudo_time_term is not None:
+        if not report["converged"] and model.pseudo_time_term is not None and self.pseudo_iterations > 0:
             report = self.solve_by_continuation(driver.time)
             attempts.append({"method": "pseudo-time continuation", "increment_s": self.dt,
                              "converged": report["converged"], "newton_iterations": report["newton_iterations"],

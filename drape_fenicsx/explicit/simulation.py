@@ -253,7 +253,9 @@ class ExplicitSimulation(Simulation):
             lines.append(f"implicit equilibrium check at the final state: converged {eq.get('converged')}, residual "
                          f"{_fmt(eq.get('residual_before_N'))} -> {_fmt(eq.get('residual_after_N'))} N, max shear "
                          f"{_fmt(eq.get('max_shear_change_deg'), '+.3g')} deg, max draw-in "
-                         f"{_fmt(eq.get('draw_in_max_change_mm'), '+.3g')} mm; the result: {eq.get('result')}")
+                         f"{_fmt(eq.get('draw_in_max_change_mm'), '+.3g')} mm; the result: {eq.get('result')}"
+                         + ("" if eq.get("converged") or eq.get("lowest_residual_N") is None else
+                            f"; lowest residual reached by the continuation {_fmt(eq['lowest_residual_N'])} N"))
         return self.force_limit_line() + lines
 
     def summary(self, wall: float) -> dict:
