@@ -12,7 +12,10 @@ and the vectors). Two things a plain UFL Jacobian cannot hold are added here:
   Newton stays exact and the sparse matrix keeps its pattern.
 
 PETSc options (prefix ``drape_``) can be overridden from the case file
-(``[solver.petsc_options]``).
+(``[solver.petsc_options]``). MUMPS factorises in parallel with dynamic scheduling, so on
+several ranks two runs of one case differ at round-off (and a forming run, with its contact
+changes, then takes another path); ``[solver] reproducible = true`` selects SuperLU_DIST
+(``lu_options``), whose results are identical run to run.
 
 Failures: ``solve()`` returns ``ok = False`` only when Newton does not converge (SNES
 divergence, a non-finite iterate, a singular linearisation, a term's domain error); the
@@ -43,6 +46,24 @@ DEFAULT_PETSC_OPTIONS = {
     "mat_mumps_icntl_14": 80,  # extra workspace: contact changes the fill-in
 }
 
+# the LU package of ``[solver] reproducible = true``: same results run to run on any number of
+# ranks (MUMPS's parallel factorisation is not bitwise reproducible); about 1.4x the time of
+# MUMPS per Newton iteration on the 5 mm double dome (2 ranks)
+REPRODUCIBLE_LU = "superlu_dist"
+
+
+def lu_options(reproducible: bool, petsc_options: dict | None = None) -> dict:
+    """PETSc options of a forming solve: the user's ``[solver.petsc_options]`` on top of the LU
+    package (MUMPS, or SuperLU_DIST when ``reproducible``)."""
+    base = {"pc_factor_mat_solver_type": REPRODUCIBLE_LU} if reproducible else {}
+    return {**base, **(petsc_options or {})}
+
+
+def lu_package(petsc_options: dict | None = None) -> str:
+    """The LU package these options select (MUMPS unless they say otherwise)."""
+    return str((petsc_options or {}).get("pc_factor_mat_solver_type",
+                                         DEFAULT_PETSC_OPTIONS["pc_factor_mat_solver_type"]))
+
 
 class WoodburyLU:
     """Python PC: LU of the sparse Jacobian A plus rank-k corrections sum c_k v_k^T."""
@@ -62,7 +83,7 @@ class WoodburyLU:
             ipc = self.inner.getPC()
             ipc.setType("lu")
             ipc.setFactorSolverType("mumps")
-            self.inner.setFromOptions()
+            self.inner.setFromOptions()  # (the package of the options, if they name one)
         self.inner.setOperators(A, P)
         self.inner.setUp()
         self.Y = []
@@ -107,6 +128,8 @@ class FormingSolver:
             prefix = f"drape{FormingSolver._count}_"
         self.prefix = prefix
         merged = dict(DEFAULT_PETSC_OPTIONS)
+        if lu_package(petsc_options) != "mumps":  # MUMPS's own settings mean nothing to another package
+            merged = {k: v for k, v in merged.items() if not k.startswith("mat_mumps_")}
         merged.update(petsc_options or {})
         self._options = PETSc.Options()
         self._options["options_left"] = False  # options of finished solvers are not typos

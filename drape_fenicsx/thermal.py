@@ -224,17 +224,20 @@ class Preheat:
         rho_kg_m3, c_J_kgK: density and specific heat.
         T_initial_C: initial temperature (number or f(x, y)).
         theta: 0.5 Crank-Nicolson, 1 backward Euler.
+        lu_solver: LU package of the linear solves ("superlu_dist": identical results run to run
+            on several ranks, see ``drape_fenicsx.solver.REPRODUCIBLE_LU``).
     Defaults: carbon/PEEK prepreg (k ~ 3.5 / 0.5 W/(m K), 1600 kg/m^3, 1100 J/(kg K)).
     """
 
     def __init__(self, mesh, layers: int = 1, layer_thickness_mm=0.31, *, k_inplane_W_mK: float = 3.5,
                  k_through_W_mK: float = 0.5, rho_kg_m3: float = 1600.0, c_J_kgK: float = 1100.0,
-                 T_initial_C=20.0, theta: float = 0.5, jit_options=None):
+                 T_initial_C=20.0, theta: float = 0.5, jit_options=None, lu_solver: str = "mumps"):
         if layers < 1:
             raise ValueError("layers must be >= 1")
         if not 0.5 <= theta <= 1.0:
             raise ValueError("theta must be in [0.5, 1] (unconditionally stable range)")
         self.mesh, self.n, self.theta = mesh, int(layers), float(theta)
+        self.lu_solver = lu_solver
         t = np.broadcast_to(np.asarray(layer_thickness_mm, float), (self.n,)).copy()
         if np.any(t <= 0):
             raise ValueError("layer thicknesses must be > 0 mm")
@@ -342,7 +345,7 @@ class Preheat:
         ksp.setOperators(A)
         ksp.setType("preonly")
         ksp.getPC().setType("lu")
-        ksp.getPC().setFactorSolverType("mumps")
+        ksp.getPC().setFactorSolverType(self.lu_solver)
         return ksp
 
     # ------------------------------------------------------------------ solves

@@ -50,6 +50,7 @@ def build_blank(case: Case, comm=MPI.COMM_WORLD, materials: dict | None = None):
     materials: built material objects that replace the case's, by material name.
     """
     from drape_fenicsx.case.temperature import apply
+    from drape_fenicsx.solver import lu_package
     from drape_fenicsx.laminate import Laminate, Layer, stack_mesh
     from drape_fenicsx.meshes.blank import rectangle_blank
     from drape_fenicsx.ply import Ply
@@ -73,7 +74,7 @@ def build_blank(case: Case, comm=MPI.COMM_WORLD, materials: dict | None = None):
         z_bottom = ms.stack_bottom_z_mm if ms.stack_bottom_z_mm is not None else -0.5 * total
         msh, cell_tags, facet_tags, reports = stack_mesh(comm, layers, ms.outline(), ms.element_size_mm)
         blank = Laminate(msh, cell_tags, layers, z_bottom=z_bottom, facet_tags=facet_tags, reports=reports)
-    apply(case.temperature, blank, case.file)  # before the forms are built: they capture the field
+    apply(case.temperature, blank, case.file, lu_solver=lu_package(solver_options(case)))  # before the forms are built: they capture the field
     return blank
 
 
@@ -101,11 +102,19 @@ def build_model(case: Case, blank, tools=None, extras=(), **options):
     return FormingModel(blank, build_tools(case) if tools is None else tools, extras=extras, **kw)
 
 
+def solver_options(case: Case) -> dict:
+    """PETSc options of the case's Newton solves: ``[solver.petsc_options]`` over the LU
+    package that ``[solver] reproducible`` selects."""
+    from drape_fenicsx.solver import lu_options
+
+    return lu_options(case.solver.reproducible, dict(case.solver.petsc_options))
+
+
 def build_solver(case: Case, model):
     from drape_fenicsx.solver import FormingSolver
 
     s = case.solver
-    return FormingSolver(model, dict(s.petsc_options), relaxed_residual=s.relaxed_residual_N,
+    return FormingSolver(model, solver_options(case), relaxed_residual=s.relaxed_residual_N,
                          relaxed_after=s.relaxed_after_iterations)
 
 

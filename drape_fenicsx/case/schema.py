@@ -222,10 +222,18 @@ class SolverSpec(Strict):
     # relaxed convergence after stagnation (drape_fenicsx.solver.FormingSolver._convergence_test)
     relaxed_residual_N: float = Field(1e-3, ge=0, le=1, **allowed("0 <= residual 2-norm <= 1 N (0 disables)"))
     relaxed_after_iterations: int = Field(8, ge=1, le=100, **allowed("1 to 100 Newton iterations"))
+    # true: every LU (Newton, the explicit run's equilibrium checks, preheating) by SuperLU_DIST,
+    # so that runs on several ranks give identical results run to run; MUMPS (false, faster)
+    # factorises with dynamic scheduling and two runs differ at round-off, then by their paths
+    reproducible: bool = False
     petsc_options: dict[str, str | int | float | bool | None] = {}
 
     @model_validator(mode="after")
     def _check(self):
+        package = self.petsc_options.get("pc_factor_mat_solver_type")
+        if self.reproducible and package not in (None, "superlu_dist"):
+            raise ValueError(f"reproducible = true uses the LU package superlu_dist; petsc_options sets "
+                             f"pc_factor_mat_solver_type = {package!r} (remove one of the two)")
         if self.min_increment_s > self.initial_increment_s:
             raise ValueError("min_increment_s must be <= initial_increment_s")
         if self.max_increment_s < self.initial_increment_s:

@@ -133,13 +133,13 @@ class PreheatSpec(Strict):
             raise ValueError("ply_layer must be < layers")
         return self
 
-    def build(self, blank, case_file=None):
+    def build(self, blank, case_file=None, lu_solver: str = "mumps"):
         from drape_fenicsx import thermal
 
         heat = thermal.Preheat(blank.mesh, self.layers, self.layer_thickness_mm or blank.thickness_max,
                                k_inplane_W_mK=self.k_inplane_W_mK, k_through_W_mK=self.k_through_W_mK,
                                rho_kg_m3=self.rho_kg_m3, c_J_kgK=self.c_J_kgK, T_initial_C=self.T_initial_C,
-                               theta=self.theta)
+                               theta=self.theta, lu_solver=lu_solver)
         lo, hi = thermal._bbox(blank.mesh)
         centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
         if self.example == "ir_heating_and_transfer":
@@ -154,10 +154,13 @@ TemperatureSpec = tagged("temperature kind", (UniformTemperatureSpec, CentreToEd
                                               PreheatSpec), key="kind")
 
 
-def apply(spec, blank, case_file=None):
-    """Set the blank's temperature from a ``[temperature]`` spec (None: leave it); returns the field."""
+def apply(spec, blank, case_file=None, lu_solver: str = "mumps"):
+    """Set the blank's temperature from a ``[temperature]`` spec (None: leave it); returns the field.
+    lu_solver: the LU package of a preheating solve (``[solver] reproducible``)."""
     if spec is None:
         return blank.temperature
     from drape_fenicsx import thermal
 
-    return thermal.set_temperature(blank, spec.build(blank, case_file))
+    field = spec.build(blank, case_file, lu_solver=lu_solver) if isinstance(spec, PreheatSpec) else \
+        spec.build(blank, case_file)
+    return thermal.set_temperature(blank, field)

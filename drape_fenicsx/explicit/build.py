@@ -35,7 +35,7 @@ def explicit_friction_rate(case) -> float:
 
 def build_explicit_simulation(case, comm=MPI.COMM_WORLD, *, output_dir=None, write=True, progress=True,
                               resume=False, per_ply=True, blank=None, tools=None, materials=None, extras=()):
-    from drape_fenicsx.case.build import build_blank, build_model, stage_activations, stroke_end_time
+    from drape_fenicsx.case.build import build_blank, build_model, solver_options, stage_activations, stroke_end_time
     from drape_fenicsx.checkpoint import case_digest
 
     if blank is None:
@@ -49,7 +49,7 @@ def build_explicit_simulation(case, comm=MPI.COMM_WORLD, *, output_dir=None, wri
     driver = ExplicitDriver(model, explicit_settings(case))
     t_end = case.process.end_time_s or stroke_end_time(case)
     clock = ExplicitClock(t_end, e.output_rows)
-    eq = ImplicitEquilibrium(model, s.petsc_options, dt=e.equilibrium_increment_s,
+    eq = ImplicitEquilibrium(model, solver_options(case), dt=e.equilibrium_increment_s,
                              relaxed_residual=s.relaxed_residual_N,
                              pseudo_iterations=e.equilibrium_continuation_iterations)
     out = None
