@@ -165,17 +165,23 @@ CALIBRATION_CASES = {"calibration_twintex_bias.toml": 0.9995, "calibration_twint
 def test_calibration_demo_case_on_one_and_two_ranks(case, tmp_path):
     """The calibration case files of ``demos/`` (FE bias-extension test in the loop, sample data of
     ``demos/data``) fit their curves, and 2 ranks (FE Jacobian columns in parallel) give the 1-rank
-    parameters: to 1e-6 where a parameter is well determined, to 1e-3 of its standard error where it
-    is not (the last knot of the two-size fit, std 494 N/mm, is reported as uncertain and moves by
-    1e-3 N/mm with the partition's round-off)."""
+    fit: the well-determined parameters to 1e-6 (plus 1e-3 of their standard error) and the
+    curves' RMS to 1 %. A parameter reported as uncertain (standard error above its value on
+    either run) is not determined by the data: the 56 deg knot of the two-size fit (std 64 N/mm
+    on 1 rank, 1.5e4 on 2) sits on a flat valley of the closed-form fit, where round-off (of the
+    partition, and of MUMPS run to run on 2 ranks) decides its value (0.27 and 13.6 N/mm seen,
+    the curves' RMS then 0.7 % apart); it is not compared."""
     res = {ranks: _calibrate(case, ranks, tmp_path / f"ranks{ranks}") for ranks in (1, 2)}
     for ranks, r in res.items():
         for d in r["datasets"]:
             assert d["r2"] > CALIBRATION_CASES[case], (case, ranks, d["name"], d["r2"])
-    p1, std = (np.array([p[k] for p in res[1]["parameters"]]) for k in ("value", "std"))
-    p2 = np.array([p["value"] for p in res[2]["parameters"]])
-    tol = 1e-6 * np.abs(p1) + 1e-3 * std + 1e-12
-    assert np.all(np.abs(p2 - p1) <= tol), (case, p1, p2, tol)
+    for d1, d2 in zip(res[1]["datasets"], res[2]["datasets"]):
+        assert d2["rms"] == pytest.approx(d1["rms"], rel=1e-2), (d1["name"], d1["rms"], d2["rms"])
+    (p1, s1), (p2, s2) = ((np.array([p[k] for p in res[r]["parameters"]]) for k in ("value", "std")) for r in (1, 2))
+    uncertain = ~np.isfinite(s1) | ~np.isfinite(s2) | (s1 > np.abs(p1)) | (s2 > np.abs(p2))
+    assert uncertain.sum() <= 2, (case, p1, s1)   # the rest of the card is determined
+    tol = 1e-6 * np.abs(p1) + 1e-3 * s1 + 1e-12
+    assert np.all((np.abs(p2 - p1) <= tol) | uncertain), (case, p1, p2, tol)
 
 
 def test_every_demo_script_is_run_by_these_tests():

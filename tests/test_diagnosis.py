@@ -94,6 +94,24 @@ def test_exponential_jamming_is_large_shear_not_area_locking():
     _bound_free(v)
 
 
+def test_zone_boundary_bending_named_when_the_flexible_slip_cannot_follow_it():
+    """Yarn bending at the zone boundaries (energy in the net's boundary cells, three specimen
+    sizes): the specimen-size mechanism's flexible term is a clamp slip, which cannot take this
+    shape; its library law can, and it stands for the mechanism. The rate dependence that the
+    sizes alias at one crosshead speed is reported with it, with a speed change to separate them."""
+    truth, _, d = _run("bias_extension", "bias_zone_boundary_bending", noise=0.01, seed=0)
+    v = d.verdict
+    assert v["chosen_mechanisms"] == ["specimen_size"], v["message"]
+    f = v["findings"][0]
+    assert f["term"] == "boundary_bending", f["term"]
+    assert v["improvement"]["fit"]["after"]["rms_over_noise"] < 1.3
+    e0, e1 = _heldout_error(d, truth)
+    assert e1 < 0.3 * e0
+    if f["set"]:
+        assert "speed" in f["separating_experiment"]["best"]["description"], f["separating_experiment"]
+    _bound_free(v)
+
+
 @pytest.mark.parametrize("test,cid", [("friction_rig", "rig_null"), ("bias_extension", "bias_null"),
                                       ("bias_extension", "bias_sizes_null")])
 def test_null_cases_no_discrepancy(test, cid):
@@ -519,3 +537,26 @@ def test_adequacy_combinations_are_calibrated_and_min_p_is_the_more_powerful():
                 reject[case][rule] += not a["adequate"]
     assert reject["null"]["holm"] <= reject["null"]["min-p"] <= 0.1 * n, reject
     assert reject["bump"]["min-p"] > reject["bump"]["holm"], reject
+
+
+def test_two_real_twintex_sizes_name_the_specimen_size_mechanism(shared_dir):
+    """Twintex bias extension at 150 x 450 and 115 x 230 mm (Cao et al. 2008), both fitted: under
+    ideal kinematics the small specimen's force runs away near the closing of zone A, so the
+    local score of a clamp slip points the wrong way; the refit screen finds it, and with the
+    slip and crossover friction one card describes both sizes within 15 % from 20 to 50 deg."""
+    import real_data as R
+
+    dL, FL = R._curve(shared_dir / "data/real/bias_extension_twintex_150x450.csv")
+    dS, FS = R._curve(R.SMALL)
+    obs = [R._obs("large", dL, FL, 150.0, 450.0), R._obs("small", dS, FS, 115.0, 230.0)]
+    d = diagnose(R._model(obs))
+    v = d.verdict
+    assert "specimen_size" in v["chosen_mechanisms"], v["message"]
+    slip = next(s for s in v["rounds"][0]["scores"] if s["key"] == "specimen_slip")
+    assert "inadmissible sign" in slip["note"] and slip["p"] < 1e-6, slip
+    n = dL.size
+    for (dd, FF, W, H, sl) in ((dL, FL, 150.0, 450.0, slice(0, n)), (dS, FS, 115.0, 230.0, slice(n, None))):
+        before = R._errors_at_angles(dd, FF, d.predictions["before"][sl], W, H)
+        after = R._errors_at_angles(dd, FF, d.predictions["after"][sl], W, H)
+        assert max(abs(e) for e in before.values()) > 0.2, before
+        assert max(abs(e) for e in after.values()) < 0.15, after

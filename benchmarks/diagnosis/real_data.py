@@ -21,6 +21,10 @@ What is measured (every number printed and returned):
    115 x 230 curve (30 deg to its end) is held out. Reported: the
    verdict, the named term, the held-out error before/after and the relative error of the
    prediction at 40 and 50 deg, against the 15 % target.
+4. **Both sizes fitted.** Both curves whole, nothing held out: the verdict (does it name the
+   specimen-size mechanism?) and the relative error of the refit on each curve at 20-50 deg.
+   This shows whether one card with the size physics describes both sizes; it is not a
+   prediction (no third size of this fabric is at hand).
 """
 
 from __future__ import annotations
@@ -127,6 +131,25 @@ def run(out_dir, log=print) -> dict:
         "relative error before " + ", ".join(f"{a} {100 * e:+.0f} %" for a, e in errs["before"].items())
         + "; after " + ", ".join(f"{a} {100 * e:+.0f} %" for a, e in errs["after"].items())
         + f"; within 15 % to 50 deg: {target}")
+
+    # 4. both sizes fitted whole: does the diagnosis name the size physics, and does one card then fit both?
+    obs = [_obs("twintex_150x450", dL, FL, 150.0, 450.0), _obs("twintex_115x230", dS, FS, 115.0, 230.0)]
+    d = diagnose(_model(obs))
+    v = d.verdict
+    errs = {tag: {"150x450": _errors_at_angles(dL, FL, d.predictions[tag][:n0], 150.0, 450.0),
+                  "115x230": _errors_at_angles(dS, FS, d.predictions[tag][n0:], 115.0, 230.0)}
+            for tag in ("before", "after")}
+    both = all(abs(e) <= 0.15 for sz in errs["after"].values() for e in sz.values())
+    res["both_sizes_fitted"] = {
+        "fitted": "150 x 450 and 115 x 230, both whole (no held-out recording)",
+        "level": v["level"], "message": v["message"], "chosen_terms": v["chosen_terms"],
+        "chosen_mechanisms": v["chosen_mechanisms"],
+        "chi2_per_dof_fit": [v["improvement"]["chi2_per_dof_before"], v["improvement"]["chi2_per_dof_after"]],
+        "relative_error_at": errs, "both_within_15_percent_to_50deg_after": bool(both)}
+    log(f"real: both sizes fitted: {v['message']}")
+    log(f"real:   chi2/dof {v['improvement']['chi2_per_dof_before']:.1f} -> {v['improvement']['chi2_per_dof_after']:.2f}; "
+        + "; ".join(f"{sz} after " + ", ".join(f"{a} {100 * e:+.0f} %" for a, e in errs["after"][sz].items())
+                    for sz in ("150x450", "115x230")) + f"; both within 15 % to 50 deg: {both}")
     return res
 
 

@@ -11,9 +11,10 @@ returns a ``Diagnosis`` (JSON-able verdict + arrays for the report):
    off the fitted parameters (``rank``). A mechanism's p-value is the smallest of its terms'
    times their number; mechanisms are Bonferroni-corrected at alpha/2 (the other half of the
    false-alarm budget belongs to the adequacy tests). Each significant mechanism is refitted
-   with its flexible term and with each of its library laws; its representative is the flexible
-   term (the mechanism is named by its signature), or for a mechanism without one its best law
-   whose parameters are not at a bound nor uncertain. A representative counts only if it
+   with its flexible term and with each of its library laws; its representative is the refit of
+   lowest BIC among them whose parameters are not at a bound nor uncertain (the flexible term,
+   which follows the signature whatever the law's shape, unless a law of the same mechanism
+   fits better than the flexible term's spline can). A representative counts only if it
    lowers the cross-validated prediction error (``crossval``): a term is added only if it
    improves the prediction of data it was not fitted to, not only the BIC; among those the
    lowest BIC wins.
@@ -293,6 +294,10 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
         scores = []
         for c in remaining:
             scores.append(_score(c, cur_spec, current, fit, f0, s_fit, r, Jth, fd_rel_step))
+        for i, c in enumerate(remaining):
+            if scores[i].identifiable and not scores[i].admissible_sign:
+                scores[i] = _screen_by_refit(c, scores[i], cur_spec, current, chosen, obs_fit, fit, f0, s_fit,
+                                             max_nfev, forward)
         for s, c in zip(scores, remaining):
             s.reason = _rank.reason(c, s, obs_fit, fit)
         by_mech: dict = {}
@@ -494,6 +499,45 @@ def _score(c, cur_spec, current, fit, f0, s_fit, r, Jth, fd_rel_step):
     return best
 
 
+def _screen_by_refit(c, score, cur_spec, current, chosen, obs_fit, fit, f0, s_fit, max_nfev, forward):
+    """A one-sided term whose local score asks for the inadmissible sign, tested by a refit.
+
+    The score test is local: a term may lower the misfit only once the other parameters move
+    with it (a clamp slip lets the shear law stiffen where, without the slip, the ideal
+    kinematics' force would run away near locking), and its score at the null value then
+    points the wrong way. Such a term is refitted from one typical step inside its admissible
+    side; the likelihood ratio of that refit (chi-bar-square for one parameter, chi-square
+    otherwise, conservative) replaces the score's p = 1 when it is smaller."""
+    from scipy import stats
+
+    nz = getattr(score, "nuisance_at", c.nuisance_values)
+    start = np.array([p.initial + (p.scale if p.initial == p.lower else -p.scale if p.initial == p.upper else 0.0)
+                      for p in c.parameters])
+    start = np.clip(start, [p.lower for p in c.parameters], [p.upper for p in c.parameters])
+    spec = _Spec(forward, chosen + [c.key])
+    try:
+        res = _fit(spec, obs_fit, fit, s_fit, np.concatenate([current.values, start, nz]), max_nfev)
+    except Exception:  # a refit that fails leaves the score as it was
+        return score
+    lr = float(current.chi2 - res.chi2)
+    if not np.isfinite(lr) or lr <= 0.0:
+        return score
+    p = 0.5 * float(stats.chi2.sf(lr, 1)) if c.q == 1 else float(stats.chi2.sf(lr, c.q))
+    if p >= score.p:
+        return score
+    k = len(current.values)
+    score.p = score.p_adjusted = p
+    score.statistic = lr
+    score.admissible_sign = True
+    score.step_estimate = np.asarray(res.values[k:k + c.q], float) - c.null
+    score.nuisance_at = np.asarray(res.values[k + c.q:], float) if c.nuisance else nz
+    score.explained = (spec.predict(res.values)[fit] - f0) / s_fit
+    score.note = (score.note + "; " if score.note else "") + (
+        f"the local score asks for the inadmissible sign; a refit with the other parameters free lowers chi2 by "
+        f"{lr:.4g} (likelihood ratio replaces the score test)")
+    return score
+
+
 def _refit_term(key, score, cur_spec, current, chosen, obs_fit, fit, s_fit, max_nfev, cv_blocks, forward):
     c = forward.candidate(key)
     spec = _Spec(forward, chosen + [key])
@@ -557,7 +601,10 @@ def _drop_unidentified(findings, chosen, chosen_mechs, rejected, current, cur_sp
 
 def _represent(m, cur_spec, current, chosen, obs_fit, fit, s_fit, max_nfev, cv_blocks, forward):
     """Refits of a mechanism's terms (its flexible term and every library law); the representative
-    is the lowest-BIC refit without flagged parameters (``m["refits"]`` keeps them all)."""
+    is the lowest-BIC refit without flagged parameters (``m["refits"]`` keeps them all). A flexible
+    term spans only the shapes of its own spline (a clamp slip in the line load cannot take the
+    form of a zone-boundary bending energy), so a law of the same mechanism that fits better
+    stands for the mechanism; which law is reported is decided afterwards (``_choose_law``)."""
     refits = []
     for s, c in m["members"]:
         if not s.identifiable:
@@ -566,10 +613,7 @@ def _represent(m, cur_spec, current, chosen, obs_fit, fit, s_fit, max_nfev, cv_b
         if rf is not None:
             refits.append(rf)
     m["refits"] = refits
-    flex = [rf for rf in refits if forward.candidate(rf.key).flexible]
-    if flex:  # the mechanism is named by its shape-flexible term (either direction of a monotone spline)
-        return min(flex, key=lambda rf: rf.bic)
-    ok = [rf for rf in refits if not rf.flags]
+    ok = [rf for rf in refits if not rf.flags]   # a flexible term is never flagged (judged as a whole)
     return min(ok, key=lambda rf: rf.bic) if ok else None
 
 
