@@ -295,7 +295,7 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
         for c in remaining:
             scores.append(_score(c, cur_spec, current, fit, f0, s_fit, r, Jth, fd_rel_step))
         for i, c in enumerate(remaining):
-            if scores[i].identifiable and not scores[i].admissible_sign:
+            if scores[i].identifiable and not scores[i].admissible_sign and not c.flexible:
                 scores[i] = _screen_by_refit(c, scores[i], cur_spec, current, chosen, obs_fit, fit, f0, s_fit,
                                              max_nfev, forward)
         for s, c in zip(scores, remaining):
@@ -507,7 +507,9 @@ def _screen_by_refit(c, score, cur_spec, current, chosen, obs_fit, fit, f0, s_fi
     kinematics' force would run away near locking), and its score at the null value then
     points the wrong way. Such a term is refitted from one typical step inside its admissible
     side; the likelihood ratio of that refit (chi-bar-square for one parameter, chi-square
-    otherwise, conservative) replaces the score's p = 1 when it is smaller."""
+    otherwise, conservative) replaces the score's p = 1 when it is smaller. Only library laws
+    are screened (a spline's refit costs up to seconds, and a mechanism found by its law is
+    refitted with its flexible term as well)."""
     from scipy import stats
 
     nz = getattr(score, "nuisance_at", c.nuisance_values)
