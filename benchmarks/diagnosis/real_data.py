@@ -68,6 +68,11 @@ def _errors_at_angles(d, F_meas, F_pred, W, H) -> dict:
     return out
 
 
+def _fmt(errors: dict) -> str:
+    """Relative errors by angle as one line: '20deg -10 %, 30deg +9 %, ...'."""
+    return ", ".join(f"{a} {100 * e:+.0f} %" for a, e in errors.items())
+
+
 def _model(obs, exponents=(1, 3, 5)):
     return BiasExtensionIdealModel(obs, width_mm=150.0, height_mm=450.0, exponents=exponents,
                                    initial=[0.01] * len(exponents), increments=None)
@@ -103,7 +108,7 @@ def run(out_dir, log=print) -> dict:
         "relative_error_115x230_after_at": _errors_at_angles(dS, FS, pred1, 115.0, 230.0),
         "noise_estimated": v["noise"]["estimated"]}
     log("real: one card (150 x 450) predicts 115 x 230 with relative errors "
-        + ", ".join(f"{k} {100 * e:+.0f} %" for k, e in res["one_card_carry_over"]["relative_error_115x230_at"].items()))
+        + _fmt(res["one_card_carry_over"]["relative_error_115x230_at"]))
     log(f"real: diagnosis, 115 x 230 held out: {v['message']}")
     log(f"real:   held-out RMS {v['held_out']['rms_before']:.2f} -> {v['held_out']['rms_after']:.2f} N")
 
@@ -128,8 +133,7 @@ def run(out_dir, log=print) -> dict:
         "relative_error_115x230_at": errs, "within_15_percent_to_50deg_after": bool(target)}
     log(f"real: 150 x 450 + 115 x 230 to {g_cut:g} deg fitted: {v['message']}")
     log(f"real:   held-out RMS {v['held_out']['rms_before']:.2f} -> {v['held_out']['rms_after']:.2f} N; 115 x 230 "
-        "relative error before " + ", ".join(f"{a} {100 * e:+.0f} %" for a, e in errs["before"].items())
-        + "; after " + ", ".join(f"{a} {100 * e:+.0f} %" for a, e in errs["after"].items())
+        "relative error before " + _fmt(errs["before"]) + "; after " + _fmt(errs["after"])
         + f"; within 15 % to 50 deg: {target}")
 
     # 4. both sizes fitted whole: does the diagnosis name the size physics, and does one card then fit both?
@@ -148,8 +152,7 @@ def run(out_dir, log=print) -> dict:
         "relative_error_at": errs, "both_within_15_percent_to_50deg_after": bool(both)}
     log(f"real: both sizes fitted: {v['message']}")
     log(f"real:   chi2/dof {v['improvement']['chi2_per_dof_before']:.1f} -> {v['improvement']['chi2_per_dof_after']:.2f}; "
-        + "; ".join(f"{sz} after " + ", ".join(f"{a} {100 * e:+.0f} %" for a, e in errs["after"][sz].items())
-                    for sz in ("150x450", "115x230")) + f"; both within 15 % to 50 deg: {both}")
+        + "; ".join(f"{sz} after " + _fmt(errs["after"][sz]) for sz in ("150x450", "115x230")) + f"; both within 15 % to 50 deg: {both}")
     return res
 
 

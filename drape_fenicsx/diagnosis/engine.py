@@ -293,11 +293,10 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
         f0 = cur_spec.predict(current.values)[fit]
         scores = []
         for c in remaining:
-            scores.append(_score(c, cur_spec, current, fit, f0, s_fit, r, Jth, fd_rel_step))
-        for i, c in enumerate(remaining):
-            if scores[i].identifiable and not scores[i].admissible_sign and not c.flexible:
-                scores[i] = _screen_by_refit(c, scores[i], cur_spec, current, chosen, obs_fit, fit, f0, s_fit,
-                                             max_nfev, forward)
+            s = _score(c, cur_spec, current, fit, f0, s_fit, r, Jth, fd_rel_step)
+            if s.identifiable and not s.admissible_sign and not c.flexible:
+                s = _screen_by_refit(c, s, cur_spec, current, chosen, obs_fit, fit, f0, s_fit, max_nfev, forward)
+            scores.append(s)
         for s, c in zip(scores, remaining):
             s.reason = _rank.reason(c, s, obs_fit, fit)
         by_mech: dict = {}
@@ -510,8 +509,6 @@ def _screen_by_refit(c, score, cur_spec, current, chosen, obs_fit, fit, f0, s_fi
     otherwise, conservative) replaces the score's p = 1 when it is smaller. Only library laws
     are screened (a spline's refit costs up to seconds, and a mechanism found by its law is
     refitted with its flexible term as well)."""
-    from scipy import stats
-
     nz = getattr(score, "nuisance_at", c.nuisance_values)
     start = np.array([p.initial + (p.scale if p.initial == p.lower else -p.scale if p.initial == p.upper else 0.0)
                       for p in c.parameters])
@@ -521,14 +518,13 @@ def _screen_by_refit(c, score, cur_spec, current, chosen, obs_fit, fit, f0, s_fi
         res = _fit(spec, obs_fit, fit, s_fit, np.concatenate([current.values, start, nz]), max_nfev)
     except Exception:  # a refit that fails leaves the score as it was
         return score
-    lr = float(current.chi2 - res.chi2)
-    if not np.isfinite(lr) or lr <= 0.0:
+    if not np.isfinite(res.chi2):
         return score
-    p = 0.5 * float(stats.chi2.sf(lr, 1)) if c.q == 1 else float(stats.chi2.sf(lr, c.q))
-    if p >= score.p:
+    lr, p = _rank.likelihood_ratio(current.chi2, res.chi2, c.q, boundary=c.q == 1)
+    if lr <= 0.0 or p >= score.p:
         return score
     k = len(current.values)
-    score.p = score.p_adjusted = p
+    score.p = p
     score.statistic = lr
     score.admissible_sign = True
     score.step_estimate = np.asarray(res.values[k:k + c.q], float) - c.null
