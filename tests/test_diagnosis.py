@@ -539,6 +539,43 @@ def test_adequacy_combinations_are_calibrated_and_min_p_is_the_more_powerful():
     assert reject["bump"]["min-p"] > reject["bump"]["holm"], reject
 
 
+def test_gp_discrepancy_per_input_kernels_keep_their_level_and_follow_one_variable():
+    """Six curves under six temperatures; null residuals of a per-curve offset fit. With kernels
+    over each input alone as well as over all together, the GP test keeps its level (its null
+    takes the same maximum), and a bump in the abscissa shared by every curve (a resonance at
+    one speed: flat across the temperatures) is found more often, by the abscissa-only kernel.
+    The speeds span a decade and a half, so they are scaled on a log axis: the bump at the
+    middle speed is resolved by the finer length scales."""
+    from drape_fenicsx.diagnosis import discrepancy as gp
+
+    v = np.geomspace(0.5, 20.0, 8)
+    obs = [Observation(f"c{k}", v, np.zeros(v.size), np.ones(v.size), conditions={"temperature_C": 20.0 + 15 * k})
+           for k in range(6)]
+    U, names = gp.inputs(obs)
+    assert names == ["abscissa", "temperature_C"]
+    np.testing.assert_allclose(U[:8, 0], np.linspace(0.0, 1.0, 8), atol=1e-12)  # log-spaced speeds, even on log axis
+    J = np.kron(np.eye(6), np.ones((8, 1)))
+    Q = np.linalg.qr(J)[0]
+    bump = np.tile(1.1 * np.exp(-0.5 * (np.log(v / 3.0) / 0.35) ** 2), 6)
+    rng = np.random.default_rng(7)
+    n = 150
+    reject = {("null", True): 0, ("null", False): 0, ("bump", True): 0, ("bump", False): 0}
+    follows_abscissa = 0
+    for i in range(n):
+        e = rng.standard_normal(48)
+        for case, r in (("null", e), ("bump", e + bump)):
+            r = r - Q @ (Q.T @ r)
+            E = gp.null_residuals(48, J, 200, seed=i)
+            for per_input in (True, False):
+                out = gp.fit(r, U, J, null=E, per_input=per_input)
+                reject[case, per_input] += out["p"] < 0.05
+                if case == "bump" and per_input and out["p"] < 0.05:
+                    follows_abscissa += out["input_columns"] == [0]
+    assert reject["null", True] <= 0.1 * n and reject["null", False] <= 0.1 * n, reject
+    assert reject["bump", True] >= reject["bump", False] + 0.1 * n, reject
+    assert follows_abscissa >= 0.7 * reject["bump", True], (follows_abscissa, reject)
+
+
 def test_two_real_twintex_sizes_name_the_specimen_size_mechanism(shared_dir):
     """Twintex bias extension at 150 x 450 and 115 x 230 mm (Cao et al. 2008), both fitted: under
     ideal kinematics the small specimen's force runs away near the closing of zone A, so the

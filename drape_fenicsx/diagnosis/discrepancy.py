@@ -4,7 +4,8 @@ Kennedy and O'Hagan (2001, J. R. Stat. Soc. B 63) write a measurement as model +
 + noise, with the discrepancy a Gaussian process over the inputs. Here the GP is fitted to
 the noise-normalised residuals r of the final model, over the inputs of every point: the
 abscissa of its recording (stroke, displacement, speed, arc length; or the coordinates of a
-field point) and the recording's conditions, each scaled to [0, 1] over the data:
+field point) and the recording's conditions, each scaled to [0, 1] over the data (on a log
+scale when it is positive and spans a decade or more, as speeds and rates usually do):
 
     r = delta(u) + e,   delta ~ GP(0, s^2 k_l),   k_l(u, u') = exp(-|u - u'|^2 / (2 l^2)),   e ~ N(0, I).
 
@@ -48,6 +49,8 @@ def inputs(observations) -> tuple[np.ndarray, list[str]]:
     for j in range(U.shape[1]):
         c = U[:, j]
         c = np.where(np.isfinite(c), c, np.nanmean(c) if np.isfinite(c).any() else 0.0)
+        if c.min() > 0 and c.max() >= 10.0 * c.min():   # rates, pressures over decades: designed on a log scale
+            c = np.log(c)
         span = np.ptp(c)
         if span > 0:
             U[:, j] = (c - c.min()) / span
@@ -88,9 +91,22 @@ def null_residuals(n: int, J=None, n_null: int = 200, seed: int = 0) -> np.ndarr
     return E
 
 
-def fit(r, U, J=None, *, n_null: int = 200, seed: int = 0, alpha: float = 0.05, null=None) -> dict:
+def kernel_inputs(d: int) -> list[tuple[int, ...]]:
+    """The input sets the discrepancy may follow: all inputs together and, with more than one
+    input, each input alone (a misfit that follows the speed only, the same under every
+    condition, is smooth along the speed but flat across the conditions, which one length scale
+    for all inputs cannot express)."""
+    full = tuple(range(d))
+    return [full] + ([(j,) for j in range(d)] if d > 1 else [])
+
+
+def fit(r, U, J=None, *, n_null: int = 200, seed: int = 0, alpha: float = 0.05, null=None,
+        per_input: bool = True) -> dict:
     """GP discrepancy of the normalised residuals r over inputs U; J: weighted Jacobian of the fit.
 
+    The statistic is the largest likelihood-ratio gain over the length scales and the input
+    sets of ``kernel_inputs`` (only all inputs together when ``per_input`` is false); the same
+    maximum is taken on every null draw, so the p-value pays for the choice.
     ``null``: the null residual draws (``null_residuals``) when the caller shares them with
     other tests; their statistics are returned as ``null_statistics``.
     """
@@ -98,26 +114,28 @@ def fit(r, U, J=None, *, n_null: int = 200, seed: int = 0, alpha: float = 0.05, 
     n = r.size
     E = null_residuals(n, J, n_null, seed) if null is None else np.asarray(null, float)
     n_null = E.shape[1]
-    eig = []
-    for ell in LENGTH_SCALES:
-        lam, V = np.linalg.eigh(_kernel(U, ell))
-        eig.append((np.maximum(lam, 0.0), V))
-    best = (-np.inf, 0.0, LENGTH_SCALES[0])
-    for (lam, V), ell in zip(eig, LENGTH_SCALES):
+    U = np.asarray(U, float)
+    sets = kernel_inputs(U.shape[1]) if per_input else [tuple(range(U.shape[1]))]
+    kernels = [(cols, ell) for cols in sets for ell in LENGTH_SCALES]
+    best = (-np.inf, 0.0, kernels[0])
+    null_T = np.full(n_null, -np.inf)
+    for cols, ell in kernels:
+        lam, V = np.linalg.eigh(_kernel(U[:, cols], ell))
+        lam = np.maximum(lam, 0.0)
         g, s2 = _profile((V.T @ r) ** 2, lam)
         if g[0] > best[0]:
-            best = (float(g[0]), float(s2[0]), ell)
-    null_T = np.full(n_null, -np.inf)
-    for lam, V in eig:
+            best = (float(g[0]), float(s2[0]), (cols, ell))
         null_T = np.maximum(null_T, _profile((V.T @ E) ** 2, lam)[0])
-    T, s2, ell = best
+    T, s2, (cols, ell) = best
     p = float((1 + np.sum(null_T >= T)) / (n_null + 1))
     out = {"statistic": float(T), "p": p, "amplitude_sd": float(np.sqrt(s2)), "length_scale": float(ell),
+           "input_columns": list(cols),
            "significant": bool(p < alpha and s2 > 0), "method": "GP on the normalised residuals, squared-"
-           "exponential kernel over scaled inputs, marginal-likelihood ratio with a simulated null (I - H) e",
+           "exponential kernel over scaled inputs (all together or one alone), marginal-likelihood ratio "
+           "with a simulated null (I - H) e",
            "null_draws": n_null, "null_statistics": null_T}
     if s2 > 0:
-        K = s2 * _kernel(U, ell)
+        K = s2 * _kernel(U[:, cols], ell)
         A = np.linalg.solve(K + np.eye(n), np.column_stack([r, K]))
         mean = K @ A[:, 0]
         var = np.maximum(np.diag(K) - np.einsum("ij,ji->i", K, A[:, 1:]), 0.0)

@@ -505,10 +505,11 @@ def _screen_by_refit(c, score, cur_spec, current, chosen, obs_fit, fit, f0, s_fi
     with it (a clamp slip lets the shear law stiffen where, without the slip, the ideal
     kinematics' force would run away near locking), and its score at the null value then
     points the wrong way. Such a term is refitted from one typical step inside its admissible
-    side; the likelihood ratio of that refit (chi-bar-square for one parameter, chi-square
-    otherwise, conservative) replaces the score's p = 1 when it is smaller. Only library laws
-    are screened (a spline's refit costs up to seconds, and a mechanism found by its law is
-    refitted with its flexible term as well)."""
+    side; the likelihood ratio of that refit (chi-bar-square for one one-sided parameter without
+    nuisance parameters, chi-square with the nuisance parameters counted otherwise,
+    conservative) replaces the score's p = 1 when it is smaller. Only library laws are screened
+    (a spline's refit costs up to seconds, and a mechanism found by its law is refitted with
+    its flexible term as well)."""
     nz = getattr(score, "nuisance_at", c.nuisance_values)
     start = np.array([p.initial + (p.scale if p.initial == p.lower else -p.scale if p.initial == p.upper else 0.0)
                       for p in c.parameters])
@@ -520,7 +521,9 @@ def _screen_by_refit(c, score, cur_spec, current, chosen, obs_fit, fit, f0, s_fi
         return score
     if not np.isfinite(res.chi2):
         return score
-    lr, p = _rank.likelihood_ratio(current.chi2, res.chi2, c.q, boundary=c.q == 1)
+    # the nuisance parameters were free in the refit: they count, as in ``_refit_term``
+    lr, p = _rank.likelihood_ratio(current.chi2, res.chi2, c.q + len(c.nuisance),
+                                   boundary=c.q == 1 and not c.nuisance and c.one_sided[0])
     if lr <= 0.0 or p >= score.p:
         return score
     k = len(current.values)
@@ -736,7 +739,8 @@ def _adq_summary(a) -> dict:
 
 def _gp_summary(gp, observations, names) -> dict:
     out = {k: gp[k] for k in ("statistic", "p", "amplitude_sd", "length_scale", "significant", "method", "null_draws")}
-    out["inputs"] = names
+    out["inputs"] = [names[j] for j in gp.get("input_columns", range(len(names)))]
+    out["all_inputs"] = names
     out["regions"] = _gp.regions(observations, gp) if gp["significant"] else []
     return out
 

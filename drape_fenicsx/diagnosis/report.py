@@ -287,7 +287,8 @@ def blocks(d, figs: dict, title: str) -> list:
             f"{w['observation']} x {w['x_range'][0]:.3g} .. {w['x_range'][1]:.3g} ({w.get('model_vs_data', '')})"
             for w in a["where"])))
     gp = v["discrepancy"]
-    B.append(("p", f"Discrepancy (GP over {', '.join(gp['inputs'])}): statistic {gp['statistic']:.2f}, p = {gp['p']:.3g}, "
+    B.append(("p", f"Discrepancy (GP over {', '.join(gp['inputs'])}, the best of all inputs together and each "
+                   f"alone): statistic {gp['statistic']:.2f}, p = {gp['p']:.3g}, "
                    f"amplitude {gp['amplitude_sd']:.3g} noise sd, length scale {gp['length_scale']:.2g} (scaled inputs)"
                    + (": unknown physics of this shape, see the figure." if gp["significant"] else ": not significant.")))
     if gp["regions"]:
