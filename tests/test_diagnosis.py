@@ -350,6 +350,59 @@ def test_recordings_round_trip(tmp_path):
     assert len(load_recordings(tmp_path, test="forming")) == 1
 
 
+def test_gp_inputs_take_a_condition_some_recordings_leave_to_its_default():
+    """Two rig curves state no fibre angle (the model's default, 0 deg), one states 45 deg: the
+    discrepancy test sees the angle as an input (filled with the mean of the stated values it
+    was constant and dropped)."""
+    from drape_fenicsx.diagnosis import discrepancy as gp
+    from drape_fenicsx.diagnosis.forward_friction import FrictionRigModel
+
+    v = np.array([1.0, 2.0, 5.0])
+    obs = [Observation("rig:a", v, np.ones(3), 0.1, {"pressure_MPa": 0.1}),
+           Observation("rig:b", v, np.ones(3), 0.1, {"pressure_MPa": 0.2}),
+           Observation("rig:c", v, np.ones(3), 0.1, {"pressure_MPa": 0.1, "relative_angle_deg": 45.0})]
+    model = FrictionRigModel(obs)
+    _, names = gp.inputs(obs)
+    assert "relative_angle_deg" not in names
+    U, names = gp.inputs(obs, [model.conditions_of(o) for o in obs])
+    assert names == ["abscissa", "pressure_MPa", "relative_angle_deg"]
+    np.testing.assert_allclose(U[:, 2], [0, 0, 0, 0, 0, 0, 1, 1, 1])
+    R, _ = gp.inputs(obs, [model.conditions_of(o) for o in obs], raw=True)
+    np.testing.assert_allclose(R[:, 2], [0, 0, 0, 0, 0, 0, 45, 45, 45])
+
+
+def test_measurement_order_round_trips_and_locates_wear_over_the_test_sequence(tmp_path):
+    """Pull-through friction with wear (friction falls 1.2 % per 100 mm slid over the whole test
+    sequence), the points measured in a random order: the run index written to and read from
+    the recording's ``order`` column; the diagnosis finds no candidate for it and says that the
+    discrepancy follows the measurement order alone. A non-finite run index is a CaseError."""
+    speeds = np.array([0.5, 1.0, 2.0, 5.0, 10.0, 20.0])
+    conds = [(0.05, 20.0), (0.1, 20.0), (0.2, 20.0), (0.1, 60.0), (0.1, 100.0)]
+    runs = np.random.default_rng(4).permutation(len(conds) * speeds.size).reshape(len(conds), -1) + 1.0
+    rng = np.random.default_rng(11)
+    obs = []
+    for i, (p, T) in enumerate(conds):
+        F = 2 * 40.0 * 12.0 * 0.25 * p * (1.0 - 0.12 * 20.0 * runs[i] * 1e-3)
+        s = 0.015 * F
+        obs.append(Observation(f"rig:c{i}", speeds, F + rng.normal(0.0, 1.0, F.size) * s, s,
+                               {"pressure_MPa": p, "temperature_C": T}, order=runs[i]))
+    side = write_curves(tmp_path / "rig", obs, test="friction_rig", x="speed_mm_s", y="force_N", write_sigma=True)
+    back = load_recording(side)
+    for a, b in zip(obs, back):
+        np.testing.assert_allclose(a.order, b.order)
+    from drape_fenicsx.diagnosis.forward_friction import FrictionRigModel
+
+    d = diagnose(FrictionRigModel(back, length_mm=40.0, width_mm=12.0))
+    v = d.verdict
+    assert v["level"] == "unexplained", v["message"]
+    assert "measurement order alone" in v["message"], v["message"]
+    text = side.with_suffix(".csv").read_text().splitlines()
+    text[3] = ",".join(text[3].split(",")[:-1] + ["nan"])
+    side.with_suffix(".csv").write_text("\n".join(text) + "\n")
+    with pytest.raises(CaseError, match=r"rig\.csv.*\[order\].*non-finite"):
+        load_recording(side)
+
+
 def test_malformed_sidecars_name_file_key_range(tmp_path):
     obs = [Observation("r:a", [1.0, 2.0], [3.0, 4.0], None, {"pressure_MPa": 0.1})]
     side = write_curves(tmp_path / "bad", obs, test="friction_rig", x="speed_mm_s", y="force_N",

@@ -97,6 +97,8 @@ FRICTION = [
     dict(id="rig_resonance", category="outside",
          make=rig(_mu_coulomb, resonance=(5.0, 0.25, 1.5))),
     dict(id="rig_wear_random_order", category="outside", make=rig(_mu_coulomb, wear_per_m=0.12, shuffle=True)),
+    dict(id="rig_wear_random_order_recorded", category="outside", design="run index recorded",
+         make=rig(_mu_coulomb, wear_per_m=0.12, shuffle=True, record_order=True)),
     dict(id="rig_wear_in_test_order", category="confounded", make=rig(_mu_coulomb, wear_per_m=0.12)),
     dict(id="rig_area_error", category="aliased", input="area_scale", make=rig_area_error),
 ]

@@ -367,6 +367,11 @@ class ForwardModel:
     def stated_inputs(self) -> dict:
         return {k: (self.inputs[k], *self.INPUTS[k]) for k in self.INPUTS if k in self.inputs}
 
+    def conditions_of(self, o) -> dict:
+        """The conditions of recording ``o`` as the model uses them, its defaults filled in (the
+        discrepancy test then sees a condition that only some recordings state)."""
+        return dict(o.conditions)
+
     def with_inputs(self, **values) -> "ForwardModel":
         """A copy predicting with changed stated inputs (``inputs``)."""
         import copy

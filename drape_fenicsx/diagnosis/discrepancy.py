@@ -4,8 +4,9 @@ Kennedy and O'Hagan (2001, J. R. Stat. Soc. B 63) write a measurement as model +
 + noise, with the discrepancy a Gaussian process over the inputs. Here the GP is fitted to
 the noise-normalised residuals r of the final model, over the inputs of every point: the
 abscissa of its recording (stroke, displacement, speed, arc length; or the coordinates of a
-field point) and the recording's conditions, each scaled to [0, 1] over the data (on a log
-scale when it is positive and spans a decade or more, as speeds and rates usually do):
+field point), the recording's conditions and, when recorded, the measurement order of each
+point, each scaled to [0, 1] over the data (on a log scale when it is positive and spans a
+decade or more, as speeds and rates usually do):
 
     r = delta(u) + e,   delta ~ GP(0, s^2 k_l),   k_l(u, u') = exp(-|u - u'|^2 / (2 l^2)),   e ~ N(0, I).
 
@@ -25,11 +26,29 @@ from __future__ import annotations
 import numpy as np
 
 LENGTH_SCALES = (0.08, 0.15, 0.3, 0.6, 1.2)
+MEASUREMENT_ORDER = "measurement_order"
 
 
-def inputs(observations) -> tuple[np.ndarray, list[str]]:
-    """(n, d) scaled inputs of the points and the name of each input column."""
-    cond_keys = sorted({k for o in observations for k in o.conditions})
+def follows(gp: dict, names: list[str]) -> str:
+    """Words for the input a significant discrepancy follows alone ('' when it follows all of them)."""
+    cols = gp.get("input_columns", [])
+    if not gp.get("significant") or len(cols) != 1 or len(names) < 2:
+        return ""
+    name = names[cols[0]]
+    if name == MEASUREMENT_ORDER:
+        return "it follows the measurement order alone: a drift or wear over the test sequence"
+    return f"it follows {name} alone"
+
+
+def inputs(observations, conditions=None, raw: bool = False) -> tuple[np.ndarray, list[str]]:
+    """(n, d) scaled inputs of the points and the name of each input column.
+
+    conditions: the conditions of each observation as the forward model uses them (its defaults
+    filled in, ``ForwardModel.conditions_of``); without them a condition a recording does not
+    state is taken at the mean of the others. raw: the values unscaled (same columns).
+    """
+    conds = [dict(o.conditions) for o in observations] if conditions is None else [dict(c) for c in conditions]
+    cond_keys = sorted({k for c in conds for k in c})
     cols, names = [], []
     xs = np.concatenate([o.x if o.kind == "curve" else np.zeros(o.size) for o in observations])
     if any(o.kind == "curve" for o in observations):
@@ -42,18 +61,23 @@ def inputs(observations) -> tuple[np.ndarray, list[str]]:
             cols.append(P[:, j])
             names.append(f"{c}_mm")
     for k in cond_keys:
-        cols.append(np.concatenate([np.full(o.size, float(o.conditions.get(k, np.nan))) for o in observations]))
+        cols.append(np.concatenate([np.full(o.size, float(c.get(k, np.nan))) for o, c in zip(observations, conds)]))
         names.append(k)
+    if any(o.order is not None for o in observations):  # when each point was measured: drift, wear
+        cols.append(np.concatenate([o.order if o.order is not None else np.full(o.size, np.nan)
+                                    for o in observations]))
+        names.append(MEASUREMENT_ORDER)
     U = np.column_stack(cols) if cols else np.zeros((sum(o.size for o in observations), 1))
     keep = []
     for j in range(U.shape[1]):
         c = U[:, j]
         c = np.where(np.isfinite(c), c, np.nanmean(c) if np.isfinite(c).any() else 0.0)
+        R = c.copy()
         if c.min() > 0 and c.max() >= 10.0 * c.min():   # rates, pressures over decades: designed on a log scale
             c = np.log(c)
         span = np.ptp(c)
         if span > 0:
-            U[:, j] = (c - c.min()) / span
+            U[:, j] = R if raw else (c - c.min()) / span
             keep.append(j)
     if not keep:
         return np.zeros((U.shape[0], 1)), ["constant"]

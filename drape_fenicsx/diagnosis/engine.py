@@ -175,7 +175,7 @@ def _where(regions: list, limit: int = 3) -> str:
 
 
 def adequacy(observations, r, J, *, alpha: float, window: int, n_null: int = 200, seed: int = 0,
-              combine: str = "holm") -> dict:
+              combine: str = "holm", conditions=None) -> dict:
     """The tests of a fitted model's residuals, combined into one family-wise test at ``alpha``.
 
     The four tests (chi-square, located windows, lag-one structure, GP discrepancy) look at
@@ -186,14 +186,16 @@ def adequacy(observations, r, J, *, alpha: float, window: int, n_null: int = 200
     residuals (I - H) e of the same fit (the min-p method of Westfall and Young, 1993):
     p = P(min p_null <= min p_observed); when no draw is as extreme, the Holm bound (which holds
     whatever the dependence) carries the resolution beyond the number of draws.
+    ``conditions``: each observation's conditions with the model's defaults (GP inputs).
     """
     from scipy import stats
 
     loc = _locate.locate(observations, r, J, alpha=alpha, window=window)
     lag = _locate.structure_test(observations, r)
-    U, names = _gp.inputs(observations)
+    U, names = _gp.inputs(observations, conditions)
     E = _gp.null_residuals(np.size(r), J, n_null, seed)
     gp = _gp.fit(r, U, J, alpha=alpha, null=E)
+    gp["input_names"], gp["input_values"] = names, _gp.inputs(observations, conditions, raw=True)[0]
     region_p = min([g.p_adjusted for g in loc["regions"]] or [1.0])
     tests = {"chi_square": loc["global"]["p"], "located_windows": region_p, "lag1_structure": lag["p"],
              "gp_discrepancy": gp["p"]}
@@ -277,7 +279,9 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
     spec0 = _Spec(forward, [])
     base = _fit(spec0, obs_fit, fit, s_fit, None, max_nfev)
     f_base_all = spec0.predict(base.values)
-    adq0 = adequacy(obs_fit, base.weighted_residuals, base.jacobian, alpha=a_adeq, window=window, n_null=n_null)
+    gp_conditions = [forward.conditions_of(o) for o in obs_fit]
+    adq0 = adequacy(obs_fit, base.weighted_residuals, base.jacobian, alpha=a_adeq, window=window, n_null=n_null,
+                    conditions=gp_conditions)
     loc = adq0["locate"]
 
     # 3.-5. mechanisms, stepwise
@@ -399,7 +403,7 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
     # 6. adequacy of the final model
     f_final_all = cur_spec.predict(current.values)
     adq = adequacy(obs_fit, current.weighted_residuals, current.jacobian, alpha=a_adeq, window=window,
-                   n_null=n_null, seed=1, combine="min-p") if chosen else adq0
+                   n_null=n_null, seed=1, combine="min-p", conditions=gp_conditions) if chosen else adq0
     out = ~fit
     imp = _improve.compare(y_fit, s_fit, f_base_all[fit], f_final_all[fit], len(spec0.parameters),
                            len(cur_spec.parameters), y_all[out], s_all[out], f_base_all[out], f_final_all[out])
@@ -741,6 +745,7 @@ def _gp_summary(gp, observations, names) -> dict:
     out = {k: gp[k] for k in ("statistic", "p", "amplitude_sd", "length_scale", "significant", "method", "null_draws")}
     out["inputs"] = [names[j] for j in gp.get("input_columns", range(len(names)))]
     out["all_inputs"] = names
+    out["follows"] = _gp.follows(gp, names)
     out["regions"] = _gp.regions(observations, gp) if gp["significant"] else []
     return out
 
@@ -782,7 +787,8 @@ def _verdict(forward, findings, rejected, adq0, adq, held, worse_held_out, chose
             where = _where(adq0["where"]) or (f"the held-out recordings {', '.join(held['recordings'])}" if held else "")
             msg = f"unexplained discrepancy located at {where}: no candidate explains it"
             if adq0["gp"]["significant"]:
-                msg += " (unknown physics of this shape: see the discrepancy figure)"
+                along = _gp.follows(adq0["gp"], adq0["gp_inputs"])
+                msg += f" (unknown physics of this shape: see the discrepancy figure{'; ' + along if along else ''})"
             if rejected:
                 msg += "; " + "; ".join(f"{_mtitle(r['mechanism'])}: {r['reason']}" for r in rejected)
         else:

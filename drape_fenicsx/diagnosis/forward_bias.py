@@ -127,6 +127,11 @@ class BiasExtensionIdealModel(ForwardModel):
                                         what="clamp slip as ramps in the line load F/W"))
 
     # -- conditions of a recording
+    def conditions_of(self, o) -> dict:
+        return {"width_mm": float(o.conditions.get("width_mm", self.W)),
+                "height_mm": float(o.conditions.get("height_mm", self.H)),
+                "speed_mm_s": self._speed(o), "temperature_C": self._temp(o)}
+
     def _size(self, o):
         s = self.inputs.get("size_scale", 1.0)
         return float(o.conditions.get("width_mm", self.W)) * s, float(o.conditions.get("height_mm", self.H)) * s

@@ -97,6 +97,10 @@ class CantileverModel(ForwardModel):
             self.candidates += monotone_pair("temperature", self.T_knots.size - 1, "-", 0.05,
                                              what="relative change of D with temperature")
 
+    def conditions_of(self, o) -> dict:
+        return {"overhang_mm": float(o.conditions.get("overhang_mm", o.x.max())), "temperature_C": self._T(o),
+                "areal_weight_g_m2": float(o.conditions.get("areal_weight_g_m2", self.aw))}
+
     def _L(self, o):
         return float(o.conditions.get("overhang_mm", o.x.max())) * self.inputs.get("overhang_scale", 1.0)
 

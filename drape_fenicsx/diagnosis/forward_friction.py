@@ -95,6 +95,10 @@ class FrictionRigModel(ForwardModel):
             self.candidates += monotone_pair("temperature", len(self.knots["temperature"]) - 1, "-", 0.01,
                                              what="a friction change dmu(T)")
 
+    def conditions_of(self, o) -> dict:
+        p, T, ang = self._cond(o)
+        return {"pressure_MPa": p, "temperature_C": T, "relative_angle_deg": ang}
+
     def _cond(self, o):
         c = o.conditions
         return float(c["pressure_MPa"]), float(c.get("temperature_C", self.T_ref)), float(c.get("relative_angle_deg", 0.0))

@@ -14,6 +14,9 @@ three pressures, one CSV with a curve-id column::
     y = "force_N"                         # CSV column of the measured quantity
     curve = "curve"                       # CSV column holding the curve id
     sigma = "sigma_N"                     # optional CSV column with per-point noise (units of y)
+    order = "run"                         # optional CSV column: when each point was measured (a run
+                                          # index or a time stamp); lets the diagnosis see drift or
+                                          # wear over the test sequence
     [units]
     x = "mm/s"
     y = "N"
@@ -103,6 +106,7 @@ class CurvesSidecar(Strict):
     y: str = Field(min_length=1, description="a CSV column name")
     curve: str = Field("curve", min_length=1, description="a CSV column name")
     sigma: str | None = Field(None, description="a CSV column name")
+    order: str | None = Field(None, description="a CSV column name (run index or time stamp of each point)")
     units: UnitsSpec = UnitsSpec()
     noise: NoiseSpec | None = None
     curves: list[CurveSpec] = Field(min_length=1, description="one [[curves]] table per curve")
@@ -135,7 +139,8 @@ class Observation:
     """One measured curve or field, as the diagnosis uses it.
 
     x: abscissa (curves) or the point index (fields); coords: (n, 3) point positions of fields
-    (None for curves); sigma: noise standard deviation per point (None: unknown).
+    (None for curves); sigma: noise standard deviation per point (None: unknown); order: when
+    each point was measured (run index or time stamp; None: not recorded).
     """
 
     name: str
@@ -153,6 +158,7 @@ class Observation:
     held_out: bool = False
     source: str = ""
     entry: str = ""                  # where in the sidecar it is defined (for error messages)
+    order: np.ndarray | None = None
 
     def __post_init__(self):
         self.x = np.asarray(self.x, float)
@@ -161,6 +167,8 @@ class Observation:
             self.sigma = np.broadcast_to(np.asarray(self.sigma, float), self.y.shape).copy()
         if self.coords is not None:
             self.coords = np.asarray(self.coords, float).reshape(-1, 3)
+        if self.order is not None:
+            self.order = np.broadcast_to(np.asarray(self.order, float), self.y.shape).copy()
 
     @property
     def size(self) -> int:
@@ -234,6 +242,10 @@ def load_recording(sidecar) -> list[Observation]:
         sig = _column(csv_path, header, rows, spec.sigma, "sigma") if spec.sigma else None
         if sig is not None and np.any(sig <= 0):
             raise CaseError(str(csv_path), "sigma", "noise levels must be > 0", "> 0")
+        seq = _column(csv_path, header, rows, spec.order, "order") if spec.order else None
+        if seq is not None and not np.all(np.isfinite(seq)):
+            raise CaseError(str(csv_path), "order", f"column {spec.order!r} has empty or non-finite entries",
+                            "a run index or time stamp (number) on every row")
         out = []
         for i, c in enumerate(spec.curves):
             _check_conditions(file, spec.test, f"curves[{i}]", c.conditions)
@@ -246,7 +258,7 @@ def load_recording(sidecar) -> list[Observation]:
             s = sig[m][order] if sig is not None else noise_sigma(ys, spec.noise)
             out.append(Observation(f"{sidecar.stem}:{c.id}", xs, ys, s, dict(c.conditions), "curve", spec.y,
                                    spec.test, f"{spec.x}", f"{spec.y}", None, "reference", c.held_out, file,
-                                   f"curves[{i}]"))
+                                   f"curves[{i}]", None if seq is None else seq[m][order]))
         unknown = sorted(set(ids) - {c.id for c in spec.curves})
         if unknown:
             raise CaseError(file, "curves", f"curve ids {unknown} in the CSV have no [[curves]] table",
@@ -338,18 +350,22 @@ def write_curves(path, observations: list[Observation], *, test: str, x: str, y:
     """Write curve observations as ``path.csv`` + ``path.toml`` (ids: text after ':' in the name)."""
     path = Path(path).with_suffix("")
     path.parent.mkdir(parents=True, exist_ok=True)
+    write_order = all(o.order is not None for o in observations)   # the measurement order, when known
     with open(path.with_suffix(".csv"), "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["curve", x, y] + (["sigma"] if write_sigma else []))
+        w.writerow(["curve", x, y] + (["sigma"] if write_sigma else []) + (["order"] if write_order else []))
         for o in observations:
             cid = o.name.split(":")[-1]
             for i in range(o.size):
                 w.writerow([cid, repr(float(o.x[i])), repr(float(o.y[i]))]
-                           + ([repr(float(o.sigma[i]))] if write_sigma else []))
+                           + ([repr(float(o.sigma[i]))] if write_sigma else [])
+                           + ([repr(float(o.order[i]))] if write_order else []))
     lines = [f'format = "{FORMAT}"', f"version = {VERSION}", 'kind = "curves"', f"test = {_toml_value(test)}",
              f"x = {_toml_value(x)}", f"y = {_toml_value(y)}", 'curve = "curve"']
     if write_sigma:
         lines.append('sigma = "sigma"')
+    if write_order:
+        lines.append('order = "order"')
     lines += ["[units]", f"x = {_toml_value(units[0])}", f"y = {_toml_value(units[1])}"]
     if noise is not None and not write_sigma:
         lines += ["[noise]"] + [f"{k} = {_toml_value(float(v))}" for k, v in noise.items()]

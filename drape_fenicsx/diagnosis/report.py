@@ -131,10 +131,23 @@ def _fig_discrepancy(d, out, plt):
     allfit = [o for o in d.observations if not o.held_out]
     sl = _slices(allfit)
     r = d.final.weighted_residuals
-    n = len(fit_obs)
+    along = _single_input(gp)
+    n = len(fit_obs) + (along is not None)
     cols = min(n, 4)
     rows = math.ceil(n / cols)
     fig, axs = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.6 * rows), squeeze=False)
+    if along is not None:  # a discrepancy that follows one input alone, drawn against it over all points
+        name, u = along
+        ax, k = axs.flat[len(fit_obs)], np.argsort(u, kind="stable")
+        ax.plot(u, -r, "o", ms=3, color="k")
+        ax.plot(u[k], -gp["mean"][k], "-", color="tab:purple")
+        ax.fill_between(u[k], -gp["mean"][k] - 2 * gp["sd"][k], -gp["mean"][k] + 2 * gp["sd"][k],
+                        color="tab:purple", alpha=0.2)
+        ax.axhline(0, color="0.6", lw=0.6)
+        ax.set_title(f"all recordings against {name}", fontsize=8)
+        ax.set_xlabel(name, fontsize=8)
+        ax.set_ylabel("data - model [noise sd]", fontsize=8)
+        ax.tick_params(labelsize=7)
     for ax, o in zip(axs.flat, fit_obs):
         s = sl[o.name]
         sig = o.sigma
@@ -155,6 +168,18 @@ def _fig_discrepancy(d, out, plt):
     fig.savefig(out / "fig_discrepancy.png", dpi=110)
     plt.close(fig)
     return "fig_discrepancy.png"
+
+
+def _single_input(gp):
+    """(name, value per point) of the one input a significant discrepancy follows, unless it is
+    the abscissa (already the x axis of every panel) or a field coordinate; else None."""
+    cols, names = gp.get("input_columns", []), gp.get("input_names", [])
+    if not gp.get("significant") or len(cols) != 1 or len(names) < 2:
+        return None
+    name = names[cols[0]]
+    if name in ("abscissa", "x_mm", "y_mm", "z_mm"):
+        return None
+    return name, np.asarray(gp["input_values"])[:, cols[0]]
 
 
 def _fig_map(d, out, plt):
@@ -290,7 +315,8 @@ def blocks(d, figs: dict, title: str) -> list:
     B.append(("p", f"Discrepancy (GP over {', '.join(gp['inputs'])}, the best of all inputs together and each "
                    f"alone): statistic {gp['statistic']:.2f}, p = {gp['p']:.3g}, "
                    f"amplitude {gp['amplitude_sd']:.3g} noise sd, length scale {gp['length_scale']:.2g} (scaled inputs)"
-                   + (": unknown physics of this shape, see the figure." if gp["significant"] else ": not significant.")))
+                   + (": unknown physics of this shape, see the figure" + (f"; {gp['follows']}" if gp.get("follows") else "")
+                      + "." if gp["significant"] else ": not significant.")))
     if gp["regions"]:
         B.append(("table", ["recording", "range", "peak at", "data - model at the peak", "noise sd"],
                   [[x["observation"], f"{x['x_range'][0]:.3g} .. {x['x_range'][1]:.3g}", _f(x["peak_x"], 3),

@@ -28,6 +28,7 @@ class Truth:
     wear_per_m: float = 0.0              # relative loss of friction per metre slid
     slide_mm: float = 20.0
     shuffle: bool = False                # measure the points in a random order (seeded), not curve by curve
+    record_order: bool = False           # the recordings state when each point was measured (run index)
 
 
 def recordings(truth: Truth, conditions: list[dict], speeds, held_out: tuple = ()) -> list[Observation]:
@@ -49,6 +50,8 @@ def recordings(truth: Truth, conditions: list[dict], speeds, held_out: tuple = (
         if truth.resonance is not None:
             v0, width, extra = truth.resonance
             F = F + extra * np.exp(-0.5 * (np.log(v / v0) / width) ** 2)
+        run = np.array([slid_at[(i, k)] / truth.slide_mm for k in range(v.size)]) if truth.record_order else None
         out.append(Observation(f"rig:c{i}", v.copy(), F, None, {k: float(x) for k, x in c.items()}, "curve",
-                               "force_N", "friction_rig", "speed_mm_s", "pull force [N]", held_out=i in held_out))
+                               "force_N", "friction_rig", "speed_mm_s", "pull force [N]", held_out=i in held_out,
+                               order=run))
     return out
