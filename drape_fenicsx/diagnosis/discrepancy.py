@@ -29,23 +29,31 @@ LENGTH_SCALES = (0.08, 0.15, 0.3, 0.6, 1.2)
 MEASUREMENT_ORDER = "measurement_order"
 
 
-def follows(gp: dict, names: list[str]) -> str:
-    """Words for the input a significant discrepancy follows alone ('' when it follows all of them)."""
-    cols = gp.get("input_columns", [])
+def single_input(gp: dict) -> str | None:
+    """Name of the one input a significant discrepancy follows alone (None: it follows them all,
+    or is not significant). ``gp``: ``fit``'s result with the ``input_names`` of its inputs."""
+    cols, names = gp.get("input_columns", []), gp.get("input_names", [])
     if not gp.get("significant") or len(cols) != 1 or len(names) < 2:
+        return None
+    return names[cols[0]]
+
+
+def follows(gp: dict) -> str:
+    """Words for the input a significant discrepancy follows alone ('' when it follows all of them)."""
+    name = single_input(gp)
+    if name is None:
         return ""
-    name = names[cols[0]]
     if name == MEASUREMENT_ORDER:
         return "it follows the measurement order alone: a drift or wear over the test sequence"
     return f"it follows {name} alone"
 
 
-def inputs(observations, conditions=None, raw: bool = False) -> tuple[np.ndarray, list[str]]:
-    """(n, d) scaled inputs of the points and the name of each input column.
+def raw_inputs(observations, conditions=None) -> tuple[np.ndarray, list[str]]:
+    """(n, d) unscaled inputs of the points (constant ones left out) and the name of each column.
 
     conditions: the conditions of each observation as the forward model uses them (its defaults
     filled in, ``ForwardModel.conditions_of``); without them a condition a recording does not
-    state is taken at the mean of the others. raw: the values unscaled (same columns).
+    state is taken at the mean of the others.
     """
     conds = [dict(o.conditions) for o in observations] if conditions is None else [dict(c) for c in conditions]
     cond_keys = sorted({k for c in conds for k in c})
@@ -71,17 +79,30 @@ def inputs(observations, conditions=None, raw: bool = False) -> tuple[np.ndarray
     keep = []
     for j in range(U.shape[1]):
         c = U[:, j]
-        c = np.where(np.isfinite(c), c, np.nanmean(c) if np.isfinite(c).any() else 0.0)
-        R = c.copy()
-        if c.min() > 0 and c.max() >= 10.0 * c.min():   # rates, pressures over decades: designed on a log scale
-            c = np.log(c)
-        span = np.ptp(c)
-        if span > 0:
-            U[:, j] = R if raw else (c - c.min()) / span
+        U[:, j] = np.where(np.isfinite(c), c, np.nanmean(c) if np.isfinite(c).any() else 0.0)
+        if np.ptp(U[:, j]) > 0:
             keep.append(j)
     if not keep:
         return np.zeros((U.shape[0], 1)), ["constant"]
     return U[:, keep], [names[j] for j in keep]
+
+
+def scaled(R) -> np.ndarray:
+    """Each column of ``raw_inputs`` mapped onto [0, 1] (a constant column onto 0)."""
+    U = np.array(R, float)
+    for j in range(U.shape[1]):
+        c = U[:, j]
+        if c.min() > 0 and c.max() >= 10.0 * c.min():   # rates, pressures over decades: designed on a log scale
+            c = np.log(c)
+        U[:, j] = (c - c.min()) / (np.ptp(c) or 1.0)
+    return U
+
+
+def inputs(observations, conditions=None, raw: bool = False) -> tuple[np.ndarray, list[str]]:
+    """(n, d) scaled inputs of the points and the name of each input column (``raw_inputs``,
+    then ``scaled`` unless ``raw``)."""
+    R, names = raw_inputs(observations, conditions)
+    return (R if raw else scaled(R)), names
 
 
 def _kernel(U, length):

@@ -192,10 +192,10 @@ def adequacy(observations, r, J, *, alpha: float, window: int, n_null: int = 200
 
     loc = _locate.locate(observations, r, J, alpha=alpha, window=window)
     lag = _locate.structure_test(observations, r)
-    U, names = _gp.inputs(observations, conditions)
+    R, names = _gp.raw_inputs(observations, conditions)
     E = _gp.null_residuals(np.size(r), J, n_null, seed)
-    gp = _gp.fit(r, U, J, alpha=alpha, null=E)
-    gp["input_names"], gp["input_values"] = names, _gp.inputs(observations, conditions, raw=True)[0]
+    gp = _gp.fit(r, _gp.scaled(R), J, alpha=alpha, null=E)
+    gp["input_names"], gp["input_values"] = names, R
     region_p = min([g.p_adjusted for g in loc["regions"]] or [1.0])
     tests = {"chi_square": loc["global"]["p"], "located_windows": region_p, "lag1_structure": lag["p"],
              "gp_discrepancy": gp["p"]}
@@ -745,7 +745,7 @@ def _gp_summary(gp, observations, names) -> dict:
     out = {k: gp[k] for k in ("statistic", "p", "amplitude_sd", "length_scale", "significant", "method", "null_draws")}
     out["inputs"] = [names[j] for j in gp.get("input_columns", range(len(names)))]
     out["all_inputs"] = names
-    out["follows"] = _gp.follows(gp, names)
+    out["follows"] = _gp.follows(gp)
     out["regions"] = _gp.regions(observations, gp) if gp["significant"] else []
     return out
 
@@ -787,7 +787,7 @@ def _verdict(forward, findings, rejected, adq0, adq, held, worse_held_out, chose
             where = _where(adq0["where"]) or (f"the held-out recordings {', '.join(held['recordings'])}" if held else "")
             msg = f"unexplained discrepancy located at {where}: no candidate explains it"
             if adq0["gp"]["significant"]:
-                along = _gp.follows(adq0["gp"], adq0["gp_inputs"])
+                along = _gp.follows(adq0["gp"])
                 msg += f" (unknown physics of this shape: see the discrepancy figure{'; ' + along if along else ''})"
             if rejected:
                 msg += "; " + "; ".join(f"{_mtitle(r['mechanism'])}: {r['reason']}" for r in rejected)

@@ -173,13 +173,12 @@ def _fig_discrepancy(d, out, plt):
 def _single_input(gp):
     """(name, value per point) of the one input a significant discrepancy follows, unless it is
     the abscissa (already the x axis of every panel) or a field coordinate; else None."""
-    cols, names = gp.get("input_columns", []), gp.get("input_names", [])
-    if not gp.get("significant") or len(cols) != 1 or len(names) < 2:
+    from drape_fenicsx.diagnosis import discrepancy as _gp
+
+    name = _gp.single_input(gp)
+    if name is None or name in ("abscissa", "x_mm", "y_mm", "z_mm"):
         return None
-    name = names[cols[0]]
-    if name in ("abscissa", "x_mm", "y_mm", "z_mm"):
-        return None
-    return name, np.asarray(gp["input_values"])[:, cols[0]]
+    return name, np.asarray(gp["input_values"])[:, gp["input_columns"][0]]
 
 
 def _fig_map(d, out, plt):
