@@ -403,6 +403,38 @@ def test_measurement_order_round_trips_and_locates_wear_over_the_test_sequence(t
         load_recording(side)
 
 
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_a_bad_measurement_order_is_one_clean_error_on_every_rank(tmp_path, ranks):
+    """`drape diagnose` on a recording whose ``order`` column has an empty entry: exit 2 with one
+    message naming the CSV and the key, on 1 and on 2 ranks (mpirun, a timeout fails a hang), and
+    no results folder written."""
+    import csv
+    import shutil
+    import subprocess
+
+    from test_checkpoint import ENV, REPO, _cmd
+
+    rec = tmp_path / "rec"
+    shutil.copytree(REPO / "demos" / "recordings_friction", rec)
+    rows = list(csv.reader(open(rec / "pull_through.csv")))
+    rows[0].append("run")
+    for i, row in enumerate(rows[1:]):
+        row.append("" if i == 3 else str(i + 1))
+    with open(rec / "pull_through.csv", "w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    side = rec / "pull_through.toml"
+    side.write_text(side.read_text().replace('sigma = "sigma"\n', 'sigma = "sigma"\norder = "run"\n', 1))
+    out = tmp_path / "out"
+    r = subprocess.run(_cmd(ranks, "-m", "drape_fenicsx", "diagnose", str(REPO / "demos" / "diagnose_friction.toml"),
+                            "--recordings", str(rec), "--output", str(out)),
+                       cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=120, start_new_session=True)
+    assert r.returncode == 2, (r.returncode, r.stderr[-3000:])
+    assert "Traceback" not in r.stderr, r.stderr[-3000:]
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("drape: ")]
+    assert len(lines) == 1 and "pull_through.csv" in lines[0] and "[order]" in lines[0], r.stderr[-3000:]
+    assert not out.exists()
+
+
 def test_malformed_sidecars_name_file_key_range(tmp_path):
     obs = [Observation("r:a", [1.0, 2.0], [3.0, 4.0], None, {"pressure_MPa": 0.1})]
     side = write_curves(tmp_path / "bad", obs, test="friction_rig", x="speed_mm_s", y="force_N",

@@ -242,10 +242,7 @@ def load_recording(sidecar) -> list[Observation]:
         sig = _column(csv_path, header, rows, spec.sigma, "sigma") if spec.sigma else None
         if sig is not None and np.any(sig <= 0):
             raise CaseError(str(csv_path), "sigma", "noise levels must be > 0", "> 0")
-        seq = _column(csv_path, header, rows, spec.order, "order") if spec.order else None
-        if seq is not None and not np.all(np.isfinite(seq)):
-            raise CaseError(str(csv_path), "order", f"column {spec.order!r} has empty or non-finite entries",
-                            "a run index or time stamp (number) on every row")
+        seq = _column(csv_path, header, rows, spec.order, "order") if spec.order else None  # finite numbers
         out = []
         for i, c in enumerate(spec.curves):
             _check_conditions(file, spec.test, f"curves[{i}]", c.conditions)
