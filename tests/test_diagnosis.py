@@ -371,11 +371,15 @@ def test_gp_inputs_take_a_condition_some_recordings_leave_to_its_default():
     np.testing.assert_allclose(R[:, 2], [0, 0, 0, 0, 0, 0, 45, 45, 45])
 
 
-def test_measurement_order_round_trips_and_locates_wear_over_the_test_sequence(tmp_path):
+def test_measurement_order_round_trips_and_names_wear_over_the_test_sequence(tmp_path):
     """Pull-through friction with wear (friction falls 1.2 % per 100 mm slid over the whole test
     sequence), the points measured in a random order: the run index written to and read from
-    the recording's ``order`` column; the diagnosis finds no candidate for it and says that the
-    discrepancy follows the measurement order alone. A non-finite run index is a CaseError."""
+    the recording's ``order`` column. With it the diagnosis names the drift over the test
+    sequence, marked as a test artefact; the same data without the order have no candidate for
+    it (unexplained), and with the drift terms left out of the library the discrepancy is said
+    to follow the measurement order alone. A non-finite run index is a CaseError."""
+    from drape_fenicsx.diagnosis.forward_friction import FrictionRigModel
+
     speeds = np.array([0.5, 1.0, 2.0, 5.0, 10.0, 20.0])
     conds = [(0.05, 20.0), (0.1, 20.0), (0.2, 20.0), (0.1, 60.0), (0.1, 100.0)]
     runs = np.random.default_rng(4).permutation(len(conds) * speeds.size).reshape(len(conds), -1) + 1.0
@@ -390,17 +394,58 @@ def test_measurement_order_round_trips_and_locates_wear_over_the_test_sequence(t
     back = load_recording(side)
     for a, b in zip(obs, back):
         np.testing.assert_allclose(a.order, b.order)
-    from drape_fenicsx.diagnosis.forward_friction import FrictionRigModel
+
+    from drape_fenicsx.diagnosis.report import write_report
 
     d = diagnose(FrictionRigModel(back, length_mm=40.0, width_mm=12.0))
+    write_report(d, tmp_path / "report")
+    assert (tmp_path / "report" / "fig_order.png").is_file()
     v = d.verdict
+    assert v["level"] in ("explained", "partly"), v["message"]
+    assert v["message"].split(":")[1].strip().startswith("drift or wear over the test sequence"), v["message"]
+    assert "[decoy: a test artefact" in v["message"], v["message"]
+
+    v = diagnose(FrictionRigModel([dataclasses.replace(o, order=None) for o in back])).verdict
+    assert v["level"] == "unexplained", v["message"]
+
+    model = FrictionRigModel(back)
+    model.candidates = [c for c in model.candidates if c.mechanism != "sequence"]
+    v = diagnose(model).verdict
     assert v["level"] == "unexplained", v["message"]
     assert "measurement order alone" in v["message"], v["message"]
+
     text = side.with_suffix(".csv").read_text().splitlines()
     text[3] = ",".join(text[3].split(",")[:-1] + ["nan"])
     side.with_suffix(".csv").write_text("\n".join(text) + "\n")
     with pytest.raises(CaseError, match=r"rig\.csv.*\[order\].*non-finite"):
         load_recording(side)
+
+
+def test_friction_drift_scales_the_force_linearly_over_the_order_and_needs_every_order():
+    """The drift law scales the pull force by 1 - w (n - n_first) / (n_last - n_first) exactly; its
+    flexible version is a monotone change over the order; both exist only when every fitted
+    recording states its order (a held-out one may leave it out)."""
+    from drape_fenicsx.diagnosis.forward_friction import FrictionRigModel
+
+    v = np.array([1.0, 2.0, 5.0])
+    obs = [Observation("rig:a", v, np.ones(3), 0.1, {"pressure_MPa": 0.1}, order=[3.0, 1.0, 5.0]),
+           Observation("rig:b", v, np.ones(3), 0.1, {"pressure_MPa": 0.2}, order=[2.0, 6.0, 4.0]),
+           Observation("rig:c", v, np.ones(3), 0.1, {"pressure_MPa": 0.3}, held_out=True)]
+    model = FrictionRigModel(obs)
+    keys = {c.key for c in model.candidates}
+    assert {"friction_drift", "flex:sequence", "flex:sequence-"} <= keys
+    theta = [0.25]
+    f0 = model.predict(theta)
+    f1 = model.predict(theta, {"friction_drift": [0.2]})
+    u = (np.array([3.0, 1.0, 5.0, 2.0, 6.0, 4.0]) - 1.0) / 5.0
+    np.testing.assert_allclose(f1[:6], f0[:6] * (1.0 - 0.2 * u), rtol=1e-14)
+    np.testing.assert_allclose(f1[6:], f0[6:], rtol=1e-14)       # no order: no drift
+    q = len(model.candidate("flex:sequence-").parameters)
+    g = model.predict(theta, {"flex:sequence-": -0.01 * np.ones(q)})[:6] / f0[:6]
+    n = np.array([3.0, 1.0, 5.0, 2.0, 6.0, 4.0])
+    assert np.all(np.diff(g[np.argsort(n)]) <= 1e-15) and g.max() <= 1.0 + 1e-15 and g.min() < 1.0
+    obs[1] = dataclasses.replace(obs[1], order=None)
+    assert not {c.key for c in FrictionRigModel(obs).candidates} & {"friction_drift", "flex:sequence"}
 
 
 @pytest.mark.parametrize("ranks", [1, 2])

@@ -216,6 +216,16 @@ def test_explicit_agrees_with_the_implicit_hemisphere(tmp_path):
     assert exp["explicit"]["punch_force_at_half_stroke_N"] == pytest.approx(half_imp, rel=0.10)
     assert abs(exp["explicit"]["energy"]["balance_error"]) < 0.01
     assert exp["explicit"]["equilibrium_check"]["converged"]
+    # where the kinetic / internal energy ratio peaks, recomputed from the history
+    rows = sim_history(tmp_path / "exp")
+    ie_end = rows[-1]["internal_energy_Nmm"]
+    kept = [(r["stroke_mm"], r["kinetic_energy_Nmm"] / r["internal_energy_Nmm"]) for r in rows
+            if r["internal_energy_Nmm"] > 0.05 * ie_end]
+    prof = exp["explicit"]["kinetic_to_internal"]
+    assert exp["explicit"]["kinetic_to_internal_max"] == pytest.approx(max(q for _, q in kept), rel=1e-12)
+    assert prof["at_stroke_mm"] == max(kept, key=lambda t: t[1])[0]
+    assert prof["final"] == pytest.approx(kept[-1][1], rel=1e-12) and prof["from_stroke_mm"] == kept[0][0]
+    assert 0.0 <= prof["stroke_share_above_5_percent"] <= 1.0
 
 
 def sim_history(directory):

@@ -5,9 +5,11 @@ Every case names its test, a category and the mechanisms a right verdict names:
 * ``null``: nothing concealed (the truth is in the baseline family); right = "no discrepancy";
 * ``shape``: one concealed effect of a library mechanism with a law of another shape than the
   library's; right = that mechanism first (top-1), or in the reported set (correct set);
-* ``artefact``: a test artefact the library has (a load-cell tare); right = that mechanism;
+* ``artefact``: a test artefact the library has (a load-cell tare, friction drift over a recorded
+  test sequence); right = that mechanism;
 * ``two``: two concealed effects at once; right = both named (as findings or in their sets);
-* ``outside``: an effect no library term expresses (drift, a resonance, a buckling dip, a
+* ``outside``: an effect no library term expresses (a load-cell drift within a test, wear over
+  a test sequence whose order is not recorded, a resonance, a buckling dip, a
   natural curl, a clamp rotation the user declared absent); right = "unexplained" or "partly
   explained";
 * ``aliased``: an error in a stated input that these recordings cannot reveal (a forgotten
@@ -97,8 +99,10 @@ FRICTION = [
     dict(id="rig_resonance", category="outside",
          make=rig(_mu_coulomb, resonance=(5.0, 0.25, 1.5))),
     dict(id="rig_wear_random_order", category="outside", make=rig(_mu_coulomb, wear_per_m=0.12, shuffle=True)),
-    dict(id="rig_wear_random_order_recorded", category="outside", design="run index recorded",
-         make=rig(_mu_coulomb, wear_per_m=0.12, shuffle=True, record_order=True)),
+    # with the run index recorded, wear is a library mechanism (drift over the test sequence, a test
+    # artefact whose law is linear in the order); the truth is a run-in that saturates
+    dict(id="rig_run_in_random_order_recorded", category="artefact", truth={"sequence"}, design="run index recorded",
+         make=rig(_mu_coulomb, wear_per_m=0.4, run_in_mm=250.0, shuffle=True, record_order=True)),
     dict(id="rig_wear_in_test_order", category="confounded", make=rig(_mu_coulomb, wear_per_m=0.12)),
     dict(id="rig_area_error", category="aliased", input="area_scale", make=rig_area_error),
 ]

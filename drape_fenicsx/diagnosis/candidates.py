@@ -74,6 +74,7 @@ MECHANISMS: dict[str, Mechanism] = {m.key: m for m in [
     Mechanism("bending_curvature", "nonlinear (softening) bending", "curvature"),
     Mechanism("clamp", "clamp compliance", "a rigid rotation of the whole specimen", kind="artefact"),
     Mechanism("holder", "blank-holder force loss", "the end of the stroke"),
+    Mechanism("sequence", "drift or wear over the test sequence", "the measurement order", kind="artefact"),
 ]}
 
 
@@ -273,6 +274,13 @@ LIBRARY: dict[str, Candidate] = {c.key: c for c in [
               (_p("loss", "-", 0.05, upper=0.9, description="fraction of the force lost at the end"),),
               project_term="tools.motion.force_table", signature="grows towards the end of the stroke",
               mechanism="holder"),
+    Candidate("friction_drift", "friction drift over the test sequence (wear / run-in)",
+              "the friction stress changes steadily from the first measurement to the last: scaled by "
+              "1 - w (n - n_first) / (n_last - n_first), n the measurement order (wear of the strip or the "
+              "plates, run-in, binder or debris building up on the plates)",
+              (_p("w", "-", 0.02, lower=-0.9, upper=0.9, description="relative friction change over the series"),),
+              project_term="(a test artefact: repeat on fresh specimens, or randomise and record the order)",
+              signature="changes with the measurement order", mechanism="sequence"),
 ]}
 
 

@@ -24,6 +24,11 @@ first ramp rises from a tenth of the lowest speed, as a rate effect vanishes at 
 beta from 0, a pressure-independent film, to 1, a friction coefficient mu(v)), a friction
 change dmu(p) (pressure) and dmu(T) (temperature) multiplying p. Stated inputs: the contact area L W
 (as ``area_scale``) and the stated pressures (as ``pressure_scale``, a normal-load calibration).
+
+When every fitted recording states its measurement order n (the ``order`` column: run index or
+time stamp), the friction stress may also drift over the test sequence (a test artefact: wear
+of the strip or plates, run-in): tau scaled by 1 - w u, u = (n - n_first) / (n_last - n_first)
+(``friction_drift``), and its shape-flexible version, a relative change g(n) of tau.
 """
 
 from __future__ import annotations
@@ -94,6 +99,16 @@ class FrictionRigModel(ForwardModel):
         if self.knots["temperature"] is not None:
             self.candidates += monotone_pair("temperature", len(self.knots["temperature"]) - 1, "-", 0.01,
                                              what="a friction change dmu(T)")
+        # drift over the test sequence: only when every fitted recording says when it was measured
+        n = [o.order for o in obs]
+        self.order_range = None
+        if all(s is not None for s in n) and np.ptp(np.concatenate(n)) > 0:
+            n = np.concatenate(n)
+            self.order_range = (float(n.min()), float(n.max()))
+            self.knots["sequence"] = _knots(n)
+            self.candidates.append(candidate("friction_drift"))
+            self.candidates += monotone_pair("sequence", len(self.knots["sequence"]) - 1, "-", 0.01,
+                                             what="a relative change g(n) of the friction stress")
 
     def conditions_of(self, o) -> dict:
         p, T, ang = self._cond(o)
@@ -125,6 +140,19 @@ class FrictionRigModel(ForwardModel):
             tau = tau + (ramps(np.log(v), self.knots["rate"]) @ a[:q]) * (p / self.p_mean) ** a[q]
         return tau
 
+    def sequence_factor(self, terms, order):
+        """The drift of the friction stress over the test sequence at the orders ``order`` (1: none)."""
+        if self.order_range is None or order is None:
+            return 1.0
+        f = 1.0
+        if "friction_drift" in terms:
+            n0, n1 = self.order_range
+            f = f - float(terms["friction_drift"][0]) * (np.asarray(order, float) - n0) / (n1 - n0)
+        a = flex_coefficients(terms, "sequence")
+        if a is not None:
+            f = f + ramps(order, self.knots["sequence"]) @ a
+        return f
+
     def predict(self, theta, terms=None):
         terms = terms or {}
         out = []
@@ -132,7 +160,7 @@ class FrictionRigModel(ForwardModel):
         for o in self.observations:
             p, T, ang = self._cond(o)
             tau = self.stress(theta, terms, p * self.inputs["pressure_scale"], o.x, T, ang)
-            F = 2.0 * A * tau
+            F = 2.0 * A * tau * self.sequence_factor(terms, o.order)
             if "velocity_squared_drag" in terms:
                 F = F + float(terms["velocity_squared_drag"][0]) * o.x ** 2
             if "gravity" in terms:
@@ -148,11 +176,16 @@ class FrictionRigModel(ForwardModel):
         T = [self._cond(o)[1] for o in obs]
         out = []
 
+        # a new curve is measured after the series (its order follows the last one, when known)
+        after = None if self.order_range is None else self.order_range[1] + 1.0 + np.arange(base.size)
+
         def curve(desc, **cond):
             c = {**base.conditions, **cond}
             return {"description": desc, "conditions": c,
                     "observations": [Observation("design", base.x, base.y, base.sigma, c, "curve", base.quantity,
-                                                 base.test, base.x_label, base.y_label)]}
+                                                 base.test, base.x_label, base.y_label, order=after)]}
+        if after is not None:
+            out.append(curve("the first curve measured again at the end of the series"))
         out.append(curve(f"a curve at a higher contact pressure ({2 * max(p):.3g} MPa)", pressure_MPa=2 * max(p)))
         out.append(curve(f"a curve at a lower contact pressure ({0.5 * min(p):.3g} MPa)", pressure_MPa=0.5 * min(p)))
         out.append(curve(f"a curve at a higher temperature ({max(T) + 40:.0f} C)", temperature_C=max(T) + 40.0))
@@ -160,7 +193,7 @@ class FrictionRigModel(ForwardModel):
         fast = {"description": f"a curve to higher speeds (up to {4 * base.x.max():g} mm/s)"}
         x = base.x * 4.0
         fast["observations"] = [Observation("design", x, base.y, base.sigma, dict(base.conditions), "curve",
-                                            base.quantity, base.test, base.x_label, base.y_label)]
+                                            base.quantity, base.test, base.x_label, base.y_label, order=after)]
         out.append(fast)
         return out
 

@@ -11,7 +11,9 @@
   ``fig_residuals.png`` (normalised residuals with flagged windows shaded),
   ``fig_ranking.png`` (-log10 p per mechanism; test artefacts hatched),
   ``fig_discrepancy.png`` (final residuals with the GP discrepancy mean and 2 sd band: the shape
-  of what no candidate explains), ``fig_map.png`` (residual map of field recordings).
+  of what no candidate explains), ``fig_order.png`` (when every curve states its measurement
+  order: the recordings relative to the baseline against it, with the final model's drift),
+  ``fig_map.png`` (residual map of field recordings).
 """
 
 from __future__ import annotations
@@ -181,6 +183,35 @@ def _single_input(gp):
     return name, np.asarray(gp["input_values"])[:, gp["input_columns"][0]]
 
 
+def _fig_order(d, out, plt):
+    """Every curve point against its measurement order, relative to the baseline: a drift or wear
+    over the test sequence shows as a trend, and the final model's drift as a line through it."""
+    curves = [o for o in d.observations if o.kind == "curve"]
+    if not curves or any(o.order is None for o in curves):
+        return None
+    sl = _slices(d.observations)
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    for o in curves:
+        s = sl[o.name]
+        f0 = d.predictions["before"][s]
+        ax.plot(o.order, o.y / f0, "o", ms=3.5, mfc="none" if o.held_out else None,
+                label=o.name + (" [held out]" if o.held_out else ""))
+    n = np.concatenate([o.order for o in curves])
+    ratio = np.concatenate([d.predictions["after"][sl[o.name]] / d.predictions["before"][sl[o.name]] for o in curves])
+    k = np.argsort(n, kind="stable")
+    ax.plot(n[k], ratio[k], "-", color="k", lw=0.9, label="final model / baseline")
+    ax.axhline(1.0, color="0.6", lw=0.6)
+    ax.set_xlabel("measurement order (run index or time stamp)", fontsize=8)
+    ax.set_ylabel("recorded / baseline", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.legend(fontsize=6, ncol=2)
+    ax.set_title("the recordings in the order they were measured", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / "fig_order.png", dpi=110)
+    plt.close(fig)
+    return "fig_order.png"
+
+
 def _fig_map(d, out, plt):
     fit_obs = [o for o in d.observations if not o.held_out]
     fobs = [o for o in fit_obs if o.kind == "field" and o.coords is not None]
@@ -207,7 +238,8 @@ def figures(d, out: Path) -> dict:
             "residuals": _fig_residuals(d, out, plt, d.baseline.weighted_residuals,
                                         [g for g in d.locate["flagged"] if g.kind != "condition"], "fig_residuals.png",
                                         "baseline: normalised residuals (flagged windows shaded)"),
-            "ranking": _fig_ranking(d, out, plt), "discrepancy": _fig_discrepancy(d, out, plt), "map": _fig_map(d, out, plt)}
+            "ranking": _fig_ranking(d, out, plt), "discrepancy": _fig_discrepancy(d, out, plt),
+            "order": _fig_order(d, out, plt), "map": _fig_map(d, out, plt)}
     return {k: v for k, v in figs.items() if v}
 
 

@@ -242,7 +242,7 @@ class ExplicitSimulation(Simulation):
                  f"stable step {_fmt(e['stable_time_step_s']['min'])} .. {_fmt(e['stable_time_step_s']['first'])} s",
                  f"kinetic / internal energy, largest over the stroke: {_fmt(e['kinetic_to_internal_max'])}"
                  + (" (ABOVE the 5 % limit of a quasi-static run)" if e["kinetic_to_internal_warning"] else
-                    " (below the 5 % limit)"),
+                    " (below the 5 % limit)") + _ke_ie_where(e.get("kinetic_to_internal")),
                  f"work balance, external = internal + kinetic + dissipated: relative error "
                  f"{_fmt(en.get('balance_error'))} (limit 2 %)",
                  f"largest tool penetration / ply thickness: {_fmt(summary.get('max_penetration_over_thickness'))}",
@@ -267,9 +267,18 @@ class ExplicitSimulation(Simulation):
         s["increments"] = self.increments
         hist = self.history
         ie_final = hist[-1]["internal_energy_Nmm"] if hist else 0.0
-        ratios = [r["kinetic_energy_Nmm"] / r["internal_energy_Nmm"] for r in hist
-                  if r["internal_energy_Nmm"] > 0.05 * ie_final and r["internal_energy_Nmm"] > 0]
-        ke_ie = max(ratios, default=None)
+        # the ratio once the stored energy is more than 5 % of its final value (before that it is
+        # the kinetic energy of a blank carried along against almost nothing)
+        rows = [(r["stroke_mm"], r["kinetic_energy_Nmm"] / r["internal_energy_Nmm"]) for r in hist
+                if r["internal_energy_Nmm"] > 0.05 * ie_final and r["internal_energy_Nmm"] > 0]
+        ke_ie = max((q for _, q in rows), default=None)
+        ke_ie_profile = None
+        if rows:
+            st, q = np.array(rows).T
+            ds = np.diff(np.concatenate([[st[0]], st]))
+            ke_ie_profile = {"at_stroke_mm": float(st[int(np.argmax(q))]), "final": float(q[-1]),
+                             "from_stroke_mm": float(st[0]),
+                             "stroke_share_above_5_percent": float(ds[q > 0.05].sum() / max(ds.sum(), 1e-12))}
         stroke_key = f"{self.stroke_tool}_force_N" if self.stroke_tool else None
         half = None
         if stroke_key and hist:
@@ -284,6 +293,7 @@ class ExplicitSimulation(Simulation):
             "ms_per_step": {k: 1e3 * v / steps for k, v in d.timings.items()},
             "kinetic_to_internal_max": ke_ie,
             "kinetic_to_internal_warning": bool(ke_ie is not None and ke_ie > 0.05),
+            "kinetic_to_internal": ke_ie_profile,
             "energy": d.energy_balance(),
             "punch_force_at_half_stroke_N": half,
             "force_filter": f"average over each output interval of {self.control.interval:.4g} s",
@@ -295,6 +305,14 @@ class ExplicitSimulation(Simulation):
         s["equilibrium_residual_N"] = (None if self.equilibrium_report is None
                                        else self.equilibrium_report.get("residual_after_N"))
         return s
+
+
+def _ke_ie_where(prof) -> str:
+    if not prof:
+        return ""
+    return (f", at {prof['at_stroke_mm']:.3g} mm of stroke; {prof['final']:.3g} at the end; above 5 % over "
+            f"{100 * prof['stroke_share_above_5_percent']:.0f} % of the stroke counted (from {prof['from_stroke_mm']:.3g} mm, "
+            f"where the internal energy passes 5 % of its final value)")
 
 
 def _ratio(row) -> float:
