@@ -311,6 +311,31 @@ def test_a_term_made_redundant_by_a_later_one_is_dropped_and_the_model_refitted(
     assert result.chi2 < joint.chi2 * 1.5
 
 
+def test_held_out_worse_test_holds_its_level_and_sees_a_worse_prediction():
+    """Two fixed predictions of 12 held-out points with equally large true errors (one a
+    permutation of the other): over 4,000 noise draws "worse" is said at its level, alpha = 0.025;
+    a prediction off by 2.5 more noise sd at every point is called worse almost always. A
+    margin rule on the error sums (more than 5 % + 1 larger) says "worse" in far more draws."""
+    from drape_fenicsx.diagnosis.engine import _held_out
+
+    rng = np.random.default_rng(0)
+    m, alpha = 12, 0.025
+    b0 = rng.normal(0.0, 1.0, m)
+    b0 -= b0.mean()
+    fit, s = np.zeros(m, bool), np.ones(m)
+    worse_same, worse_off, margin = 0, 0, 0
+    draws = 4000
+    for _ in range(draws):
+        y = rng.normal(0.0, 1.0, m)
+        h = _held_out([], fit, y, s, b0, b0[::-1], alpha)
+        worse_same += h["worse_after"]
+        margin += h["error_chi2_after"] > 1.05 * h["error_chi2_before"] + 1.0
+        worse_off += _held_out([], fit, y, s, b0, b0 + 2.5, alpha)["worse_after"]
+    assert 0.015 < worse_same / draws < 0.035, worse_same
+    assert worse_off / draws > 0.95, worse_off
+    assert margin / draws > 0.2, margin
+
+
 def test_held_out_recordings_judge_the_refit():
     """A cubic fits a sine-shaped effect on x in [0, 1] but mispredicts x in [1.5, 2.5]: the verdict
     says that the refit worsens the held-out recordings and reports no finding."""

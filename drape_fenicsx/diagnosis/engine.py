@@ -371,7 +371,7 @@ def diagnose(forward, *, alpha: float = 0.05, max_terms: int = 2, n_refit: int =
             break
         if (~fit).any() and law["term"] is not None and not forward.candidate(law["term"]).flexible \
                 and law.get("flexible") is not None:
-            _held_out_law_check(law, wm, forward, obs, fit, y_all, s_all)
+            _held_out_law_check(law, wm, forward, obs, fit, y_all, s_all, a_adeq)
         term_rep = law["refit"]
         kind = MECHANISMS[wm["mechanism"]].kind if wm["mechanism"] in MECHANISMS else "physics"
         if kind == "physics" and forward.candidate(law["term"]).decoy:
@@ -669,22 +669,34 @@ def _choose_law(m, rep, forward, alpha):
     return out
 
 
-def _held_out_law_check(law, m, forward, obs, fit, y_all, s_all):
+def _held_out_law_check(law, m, forward, obs, fit, y_all, s_all, alpha):
     """The held-out recordings choose between the library law and the flexible term: a law that
-    predicts them worse than the flexible term is not kept (the flexible term is)."""
+    predicts them worse than the flexible term beyond their noise (``_worse_z``, one-sided at
+    ``alpha``) is not kept (the flexible term is)."""
+    from scipy import stats
+
     flex = next(rf for rf in m["refits"] if rf.key == law["flexible"]["term"])
     out = ~fit
 
-    def chi2(rf):
-        r = (rf.spec.predict(rf.result.values)[out] - y_all[out]) / s_all[out]
-        return float(r @ r)
+    def errors(rf):
+        return (rf.spec.predict(rf.result.values)[out] - y_all[out]) / s_all[out]
 
-    c_law, c_flex = chi2(law["refit"]), chi2(flex)
-    law["held_out_check"] = {"law": law["term"], "chi2_law": c_law, "flexible": flex.key, "chi2_flexible": c_flex}
-    if c_law > 1.05 * c_flex + 1.0:
+    r_law, r_flex = errors(law["refit"]), errors(flex)
+    c_law, c_flex = float(r_law @ r_law), float(r_flex @ r_flex)
+    z = _worse_z(r_law, r_flex)
+    law["held_out_check"] = {"law": law["term"], "chi2_law": c_law, "flexible": flex.key, "chi2_flexible": c_flex,
+                             "z_law_worse": z}
+    if stats.norm.sf(z) < alpha:
         law.update(term=flex.key, refit=flex, library_form_adequate=False, equally_compatible_laws=[],
                    reason=f"the library law {law['term']} predicts the held-out recordings worse than the "
-                          f"shape-flexible term (chi2 {c_law:.1f} vs {c_flex:.1f})")
+                          f"shape-flexible term beyond their noise (chi2 {c_law:.1f} vs {c_flex:.1f}, z = {z:.2g})")
+
+
+def _worse_z(r_new, r_ref) -> float:
+    """z of "the prediction with normalised errors r_new is worse than the one with r_ref" beyond the
+    noise of the held-out points: (|r_new|^2 - |r_ref|^2) / (2 |r_new - r_ref|) (``_held_out``)."""
+    sd = 2.0 * float(np.linalg.norm(r_new - r_ref))
+    return float(r_new @ r_new - r_ref @ r_ref) / sd if sd > 0 else 0.0
 
 
 def _held_out_chi2(r, G, C):
@@ -701,6 +713,12 @@ def _held_out(obs, fit, y, s, f0, f1, alpha, jac0=None, jac1=None, cov0=None, co
     chi2 = r^T (I + G C G^T)^-1 r with r the normalised prediction errors, G their weighted
     sensitivities to the fitted parameters and C the parameters' covariance: a prediction is
     judged against the noise and the uncertainty of the fit it comes from (chi2(m) if right).
+
+    *Worse* means worse beyond the noise of the held-out points: with b0, b1 the true
+    normalised errors of the two predictions and e the noise, the error sums differ by
+    e1 - e0 = |b1|^2 - |b0|^2 - 2 e . delta, delta = (f1 - f0) / sigma known from the two fits,
+    so its noise sd is 2 |delta|; the refit is worse when z = (e1 - e0) / (2 |delta|) exceeds
+    the one-sided normal quantile at ``alpha`` (a test of |b1| <= |b0|, given the two fits).
     """
     from scipy import stats
 
@@ -712,6 +730,7 @@ def _held_out(obs, fit, y, s, f0, f1, alpha, jac0=None, jac1=None, cov0=None, co
     c0 = _held_out_chi2(r0, jac0, cov0)
     c1 = _held_out_chi2(r1, jac1, cov1)
     e0, e1 = float(r0 @ r0), float(r1 @ r1)
+    z = _worse_z(r1, r0)
     m = int(out.sum())
     names = [o.name for o in obs if o.held_out]
     return {"recordings": names, "points": m, "chi2_before": c0, "chi2_after": c1,
@@ -719,8 +738,10 @@ def _held_out(obs, fit, y, s, f0, f1, alpha, jac0=None, jac1=None, cov0=None, co
             "p_before": float(stats.chi2.sf(c0, m)), "p_after": float(stats.chi2.sf(c1, m)),
             "rms_before": _improve.rms(f0[out] - y[out]), "rms_after": _improve.rms(f1[out] - y[out]),
             "test": "misfit: r^T (I + G C G^T)^-1 r against chi2(points) (noise and parameter uncertainty); "
-                    "worse: the prediction error sum r^T r grows by more than 5 % + 1",
-            "worse_after": bool(e1 > 1.05 * e0 + 1.0 or c1 > 1.05 * c0 + 1.0),
+                    "worse: the prediction error sum r^T r grows by more than its noise explains, "
+                    "z = (e1 - e0) / (2 |delta|), delta the change of the normalised prediction, one-sided at alpha",
+            "worse_z": z, "worse_p": float(stats.norm.sf(z)),
+            "worse_after": bool(stats.norm.sf(z) < alpha),
             "misfit_after": bool(stats.chi2.sf(c1, m) < alpha)}
 
 

@@ -328,10 +328,12 @@ def blocks(d, figs: dict, title: str) -> list:
     h = v["held_out"]
     if h:
         rows += [["held-out chi^2 (points)", f"{h['chi2_before']:.1f} ({h['points']})", f"{h['chi2_after']:.1f}"],
-                 ["held-out RMS error", _f(h["rms_before"]), _f(h["rms_after"])]]
+                 ["held-out RMS error", _f(h["rms_before"]), _f(h["rms_after"])],
+                 ["held-out error worse after the refit (z, p)", "", f"{h['worse_z']:.2f}, {_f(h['worse_p'], 2)}"]]
     B += [("h2", "4. Refit and the held-out recordings"), ("table", ["", "baseline", "final model"], rows)]
     if h and h["worse_after"]:
-        B.append(("p", "**The refit worsens the held-out recordings: it is not reported as an improvement.**"))
+        B.append(("p", "**The refit worsens the held-out recordings beyond their noise: it is not reported as "
+                       "an improvement.**"))
     a = v["adequacy_final"]
     B += [("h2", "5. Adequacy of the final model"),
           ("table", ["test", "p", "p (Holm)", "significant"],
