@@ -100,10 +100,10 @@ class FrictionRigModel(ForwardModel):
             self.candidates += monotone_pair("temperature", len(self.knots["temperature"]) - 1, "-", 0.01,
                                              what="a friction change dmu(T)")
         # drift over the test sequence: only when every fitted recording says when it was measured
-        n = [o.order for o in obs]
+        orders = [o.order for o in obs]
         self.order_range = None
-        if all(s is not None for s in n) and np.ptp(np.concatenate(n)) > 0:
-            n = np.concatenate(n)
+        if all(n is not None for n in orders) and np.ptp(np.concatenate(orders)) > 0:
+            n = np.concatenate(orders)
             self.order_range = (float(n.min()), float(n.max()))
             self.knots["sequence"] = _knots(n)
             self.candidates.append(candidate("friction_drift"))

@@ -271,10 +271,10 @@ class ExplicitSimulation(Simulation):
         # the kinetic energy of a blank carried along against almost nothing)
         rows = [(r["stroke_mm"], r["kinetic_energy_Nmm"] / r["internal_energy_Nmm"]) for r in hist
                 if r["internal_energy_Nmm"] > 0.05 * ie_final and r["internal_energy_Nmm"] > 0]
-        ke_ie = max((q for _, q in rows), default=None)
-        ke_ie_profile = None
+        ke_ie, ke_ie_profile = None, None
         if rows:
             st, q = np.array(rows).T
+            ke_ie = float(q.max())
             ds = np.diff(np.concatenate([[st[0]], st]))
             ke_ie_profile = {"at_stroke_mm": float(st[int(np.argmax(q))]), "final": float(q[-1]),
                              "from_stroke_mm": float(st[0]),

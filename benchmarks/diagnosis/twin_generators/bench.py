@@ -4,8 +4,9 @@ A strip of length L and width W is pulled between two loaded plates; the pull fo
 friction on both faces, F = 2 L W tau(p, v, T, theta), plus what the bench adds: drag, a
 resonance of the drive at one speed, and wear (friction that falls with the sliding distance
 accumulated over the test sequence: the recordings are measured in the order given, each
-point after ``slide_mm`` of sliding), linear or as a run-in that saturates. ``tau`` is any function of the contact pressure p
-(MPa), speed v (mm/s), temperature T (deg C) and the relative fibre angle theta (deg); the
+point after ``slide_mm`` of sliding), linear or as a run-in that saturates. ``tau`` is any
+function of the contact pressure p (MPa), speed v (mm/s), temperature T (deg C) and the
+relative fibre angle theta (deg); the
 truths of the proof suite use power-law, sigmoid and saturating shapes that the library does
 not have.
 """
