@@ -34,8 +34,11 @@ demo-hemisphere: $(STAMP)
 
 test: test-serial test-mpi
 
+# the serial tests on TEST_WORKERS pytest-xdist workers (the tests that start mpirun themselves
+# share the cores); TEST_WORKERS=0 runs them in this process
+TEST_WORKERS ?= 2
 test-serial: $(STAMP)
-	$(PY) -m pytest -q -m "not mpi" tests
+	$(PY) -m pytest -q -m "not mpi" -n $(TEST_WORKERS) --dist worksteal tests
 
 test-mpi: $(STAMP)
 	$(MPIRUN) -n 2 $(PY) -m pytest -q -m mpi --with-mpi tests
