@@ -50,6 +50,8 @@ def test_pseudo_time_continuation_reaches_the_static_state_newton_misses():
     newton = eq.solve_at_rest(0.01)
     assert not newton["converged"]  # released flat, too far from rest for one Newton
     assert np.all(ply.u.x.array == 0.0)  # and the state was restored
+    # the residual "after" is that of the state left (the start state), a number, not NaN
+    assert newton["residual_after_N"] == newton["residual_before_N"] > 1e-4
     report = eq.solve_by_continuation(0.01)
     tip = _tip_deflection(ply, model)
     print(f"strip tip: continuation {tip:.10g} mm, load increments {reference:.10g} mm; "

@@ -81,6 +81,24 @@ def test_wall_time_keys_say_what_they_cover(hemisphere_run):
     assert "increments only" in s["wall_time_note"]
 
 
+def test_summary_is_strict_json(hemisphere_run):
+    """summary.json parses without NaN or Infinity (strict readers refuse them); a value that
+    does not exist, such as a non-finite one, is written as null."""
+    out, _ = hemisphere_run
+
+    def refuse(token):
+        raise ValueError(f"summary.json holds {token}")
+    json.loads((out / "summary.json").read_text(), parse_constant=refuse)
+
+
+def test_strict_json_writes_non_finite_values_as_null():
+    from drape_fenicsx.output import strict_json
+
+    data = {"a": float("nan"), "b": [1.0, np.float64(np.inf), np.array([2.0, -np.inf])], "c": (np.int64(3), "x")}
+    assert json.loads(json.dumps(strict_json(data), allow_nan=False)) == {"a": None, "b": [1.0, None, [2.0, None]],
+                                                                         "c": [3, "x"]}
+
+
 def test_version():
     r = run(1, "-m", "drape_fenicsx", "--version", timeout=120)
     assert r.returncode == 0 and r.stdout.startswith("drape_fenicsx ") and "dolfinx 0.11" in r.stdout, r.stdout

@@ -109,8 +109,8 @@ class ImplicitEquilibrium:
             du = (model.ply.u.x.array - u0).reshape(-1, 3)[: model.ply.V.dofmap.index_map.size_local]
             report["max_displacement_change_mm"] = model.comm.allreduce(
                 float(np.linalg.norm(du, axis=1).max(initial=0.0)), op=MPI.MAX)
-        else:
-            report["residual_after_N"] = math.nan
+        else:  # back at the start state: its residual is that of the state the check leaves
+            report["residual_after_N"] = report["residual_before_N"]
         model.ply.u_prev.x.array[:] = model.ply.u.x.array
         model.time = t
         report["wall_time_s"] = time.perf_counter() - t0
