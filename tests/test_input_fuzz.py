@@ -189,7 +189,8 @@ def write_surface(path, P, T, kind):
         return
     import meshio
 
-    meshio.write(path, meshio.Mesh(P, [("triangle", T)] if len(T) else []), file_format="stl")
+    with np.errstate(invalid="ignore", over="ignore"):  # the normals of NaN / inf triangles
+        meshio.write(path, meshio.Mesh(P, [("triangle", T)] if len(T) else []), file_format="stl")
 
 
 def stl_case(stl_path):

@@ -297,15 +297,18 @@ class TriangulatedShape(Shape):
         import meshio
 
         path = Path(path)
-        try:
-            mesh = meshio.read(path)
-        except Exception as err:  # noqa: BLE001
-            raise ValueError(f"not a readable surface mesh ({type(err).__name__}: {err})") from None
-        tris = [c.data for c in mesh.cells if c.type == "triangle"]
-        if not tris:
-            raise ValueError(f"holds no triangles (allowed: {SURFACE_ALLOWED})")
-        return check_surface(np.asarray(mesh.points, dtype=float)[:, :3] * float(scale), np.concatenate(tris),
-                             path.name)
+        # a broken file (NaN or huge coordinates) makes meshio's and numpy's arithmetic warn before
+        # check_surface names what is wrong: the CaseError is what the user should see
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+            try:
+                mesh = meshio.read(path)
+            except Exception as err:  # noqa: BLE001
+                raise ValueError(f"not a readable surface mesh ({type(err).__name__}: {err})") from None
+            tris = [c.data for c in mesh.cells if c.type == "triangle"]
+            if not tris:
+                raise ValueError(f"holds no triangles (allowed: {SURFACE_ALLOWED})")
+            return check_surface(np.asarray(mesh.points, dtype=float)[:, :3] * float(scale), np.concatenate(tris),
+                                 path.name)
 
     @classmethod
     def from_file(cls, path, flip: bool = False, scale: float = 1.0, **kwargs) -> "TriangulatedShape":
@@ -315,17 +318,18 @@ class TriangulatedShape(Shape):
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"triangulated tool: file {str(path)!r} not found")
-        try:
-            mesh = meshio.read(path)
-        except Exception as err:  # noqa: BLE001  (meshio raises many kinds for a broken file)
-            raise ValueError(f"triangulated tool: {str(path)!r} is not a readable surface mesh "
-                             f"({type(err).__name__}: {err})") from None
-        tris = [c.data for c in mesh.cells if c.type == "triangle"]
-        if not tris:
-            raise ValueError(f"triangulated tool: {str(path)!r} holds no triangles")
-        kwargs.setdefault("name", path.name)
-        return cls(np.asarray(mesh.points, dtype=float)[:, :3] * float(scale), np.concatenate(tris), flip=flip,
-                   **kwargs)
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):  # (as in check_file)
+            try:
+                mesh = meshio.read(path)
+            except Exception as err:  # noqa: BLE001  (meshio raises many kinds for a broken file)
+                raise ValueError(f"triangulated tool: {str(path)!r} is not a readable surface mesh "
+                                 f"({type(err).__name__}: {err})") from None
+            tris = [c.data for c in mesh.cells if c.type == "triangle"]
+            if not tris:
+                raise ValueError(f"triangulated tool: {str(path)!r} holds no triangles")
+            kwargs.setdefault("name", path.name)
+            return cls(np.asarray(mesh.points, dtype=float)[:, :3] * float(scale), np.concatenate(tris), flip=flip,
+                       **kwargs)
 
     def write(self, path, binary: bool = True):
         write_stl(path, self.points, self.triangles, binary=binary)
