@@ -671,10 +671,8 @@ def _choose_law(m, rep, forward, alpha):
 
 def _held_out_law_check(law, m, forward, obs, fit, y_all, s_all, alpha):
     """The held-out recordings choose between the library law and the flexible term: a law that
-    predicts them worse than the flexible term beyond their noise (``_worse_z``, one-sided at
+    predicts them worse than the flexible term beyond their noise (``_worse_test``, one-sided at
     ``alpha``) is not kept (the flexible term is)."""
-    from scipy import stats
-
     flex = next(rf for rf in m["refits"] if rf.key == law["flexible"]["term"])
     out = ~fit
 
@@ -683,20 +681,24 @@ def _held_out_law_check(law, m, forward, obs, fit, y_all, s_all, alpha):
 
     r_law, r_flex = errors(law["refit"]), errors(flex)
     c_law, c_flex = float(r_law @ r_law), float(r_flex @ r_flex)
-    z = _worse_z(r_law, r_flex)
+    z, p = _worse_test(r_law, r_flex)
     law["held_out_check"] = {"law": law["term"], "chi2_law": c_law, "flexible": flex.key, "chi2_flexible": c_flex,
                              "z_law_worse": z}
-    if stats.norm.sf(z) < alpha:
+    if p < alpha:
         law.update(term=flex.key, refit=flex, library_form_adequate=False, equally_compatible_laws=[],
                    reason=f"the library law {law['term']} predicts the held-out recordings worse than the "
                           f"shape-flexible term beyond their noise (chi2 {c_law:.1f} vs {c_flex:.1f}, z = {z:.2g})")
 
 
-def _worse_z(r_new, r_ref) -> float:
-    """z of "the prediction with normalised errors r_new is worse than the one with r_ref" beyond the
-    noise of the held-out points: (|r_new|^2 - |r_ref|^2) / (2 |r_new - r_ref|) (``_held_out``)."""
+def _worse_test(r_new, r_ref) -> tuple[float, float]:
+    """(z, one-sided p) of "the prediction with normalised errors r_new is worse than the one with
+    r_ref" beyond the noise of the held-out points: z = (|r_new|^2 - |r_ref|^2) / (2 |r_new - r_ref|)
+    (``_held_out``)."""
+    from scipy import stats
+
     sd = 2.0 * float(np.linalg.norm(r_new - r_ref))
-    return float(r_new @ r_new - r_ref @ r_ref) / sd if sd > 0 else 0.0
+    z = float(r_new @ r_new - r_ref @ r_ref) / sd if sd > 0 else 0.0
+    return z, float(stats.norm.sf(z))
 
 
 def _held_out_chi2(r, G, C):
@@ -730,19 +732,19 @@ def _held_out(obs, fit, y, s, f0, f1, alpha, jac0=None, jac1=None, cov0=None, co
     c0 = _held_out_chi2(r0, jac0, cov0)
     c1 = _held_out_chi2(r1, jac1, cov1)
     e0, e1 = float(r0 @ r0), float(r1 @ r1)
-    z = _worse_z(r1, r0)
+    z, p_worse = _worse_test(r1, r0)
     m = int(out.sum())
+    p_after = float(stats.chi2.sf(c1, m))
     names = [o.name for o in obs if o.held_out]
     return {"recordings": names, "points": m, "chi2_before": c0, "chi2_after": c1,
             "error_chi2_before": e0, "error_chi2_after": e1,
-            "p_before": float(stats.chi2.sf(c0, m)), "p_after": float(stats.chi2.sf(c1, m)),
+            "p_before": float(stats.chi2.sf(c0, m)), "p_after": p_after,
             "rms_before": _improve.rms(f0[out] - y[out]), "rms_after": _improve.rms(f1[out] - y[out]),
             "test": "misfit: r^T (I + G C G^T)^-1 r against chi2(points) (noise and parameter uncertainty); "
                     "worse: the prediction error sum r^T r grows by more than its noise explains, "
                     "z = (e1 - e0) / (2 |delta|), delta the change of the normalised prediction, one-sided at alpha",
-            "worse_z": z, "worse_p": float(stats.norm.sf(z)),
-            "worse_after": bool(stats.norm.sf(z) < alpha),
-            "misfit_after": bool(stats.chi2.sf(c1, m) < alpha)}
+            "worse_z": z, "worse_p": p_worse, "worse_after": bool(p_worse < alpha),
+            "misfit_after": bool(p_after < alpha)}
 
 
 def _heldout_jacobian(spec, result, fit, s_all, fd_rel_step=1e-4):

@@ -101,9 +101,9 @@ class FrictionRigModel(ForwardModel):
                                              what="a friction change dmu(T)")
         # drift over the test sequence: only when every fitted recording says when it was measured
         orders = [o.order for o in obs]
+        n = np.concatenate(orders) if all(k is not None for k in orders) else None
         self.order_range = None
-        if all(n is not None for n in orders) and np.ptp(np.concatenate(orders)) > 0:
-            n = np.concatenate(orders)
+        if n is not None and np.ptp(n) > 0:
             self.order_range = (float(n.min()), float(n.max()))
             self.knots["sequence"] = _knots(n)
             self.candidates.append(candidate("friction_drift"))

@@ -191,13 +191,13 @@ def _fig_order(d, out, plt):
         return None
     sl = _slices(d.observations)
     fig, ax = plt.subplots(figsize=(7, 3.2))
+    ratio = []  # final model / baseline at every point
     for o in curves:
-        s = sl[o.name]
-        f0 = d.predictions["before"][s]
+        f0 = d.predictions["before"][sl[o.name]]
         ax.plot(o.order, o.y / f0, "o", ms=3.5, mfc="none" if o.held_out else None,
                 label=o.name + (" [held out]" if o.held_out else ""))
-    n = np.concatenate([o.order for o in curves])
-    ratio = np.concatenate([d.predictions["after"][sl[o.name]] / d.predictions["before"][sl[o.name]] for o in curves])
+        ratio.append(d.predictions["after"][sl[o.name]] / f0)
+    n, ratio = np.concatenate([o.order for o in curves]), np.concatenate(ratio)
     k = np.argsort(n, kind="stable")
     ax.plot(n[k], ratio[k], "-", color="k", lw=0.9, label="final model / baseline")
     ax.axhline(1.0, color="0.6", lw=0.6)

@@ -119,6 +119,16 @@ SURFACE_ALLOWED = ("a triangle surface with finite coordinates, at least one tri
                    "duplicate vertices, degenerate and inverted triangles are repaired")
 
 
+def _read_surface_file(path):
+    """meshio.read of a tool surface. On a broken file (NaN or huge coordinates) meshio's own
+    arithmetic (the STL normals) warns; check_surface then names what is wrong, and that
+    CaseError, not numpy's warning, is what the user should see."""
+    import meshio
+
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        return meshio.read(path)
+
+
 def check_surface(points, triangles, name: str = "triangulated tool"):
     """Validate a triangle soup before it becomes a tool; returns the repaired (points, triangles).
 
@@ -294,42 +304,34 @@ class TriangulatedShape(Shape):
     @staticmethod
     def check_file(path, scale: float = 1.0):
         """Read and validate a surface file (``check_surface``) without building the search trees."""
-        import meshio
-
         path = Path(path)
-        # a broken file (NaN or huge coordinates) makes meshio's and numpy's arithmetic warn before
-        # check_surface names what is wrong: the CaseError is what the user should see
-        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-            try:
-                mesh = meshio.read(path)
-            except Exception as err:  # noqa: BLE001
-                raise ValueError(f"not a readable surface mesh ({type(err).__name__}: {err})") from None
-            tris = [c.data for c in mesh.cells if c.type == "triangle"]
-            if not tris:
-                raise ValueError(f"holds no triangles (allowed: {SURFACE_ALLOWED})")
-            return check_surface(np.asarray(mesh.points, dtype=float)[:, :3] * float(scale), np.concatenate(tris),
-                                 path.name)
+        try:
+            mesh = _read_surface_file(path)
+        except Exception as err:  # noqa: BLE001
+            raise ValueError(f"not a readable surface mesh ({type(err).__name__}: {err})") from None
+        tris = [c.data for c in mesh.cells if c.type == "triangle"]
+        if not tris:
+            raise ValueError(f"holds no triangles (allowed: {SURFACE_ALLOWED})")
+        return check_surface(np.asarray(mesh.points, dtype=float)[:, :3] * float(scale), np.concatenate(tris),
+                             path.name)
 
     @classmethod
     def from_file(cls, path, flip: bool = False, scale: float = 1.0, **kwargs) -> "TriangulatedShape":
         """Read a surface mesh with meshio (STL, OBJ, PLY, Gmsh .msh ...); scale: file units -> mm."""
-        import meshio
-
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"triangulated tool: file {str(path)!r} not found")
-        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):  # (as in check_file)
-            try:
-                mesh = meshio.read(path)
-            except Exception as err:  # noqa: BLE001  (meshio raises many kinds for a broken file)
-                raise ValueError(f"triangulated tool: {str(path)!r} is not a readable surface mesh "
-                                 f"({type(err).__name__}: {err})") from None
-            tris = [c.data for c in mesh.cells if c.type == "triangle"]
-            if not tris:
-                raise ValueError(f"triangulated tool: {str(path)!r} holds no triangles")
-            kwargs.setdefault("name", path.name)
-            return cls(np.asarray(mesh.points, dtype=float)[:, :3] * float(scale), np.concatenate(tris), flip=flip,
-                       **kwargs)
+        try:
+            mesh = _read_surface_file(path)
+        except Exception as err:  # noqa: BLE001  (meshio raises many kinds for a broken file)
+            raise ValueError(f"triangulated tool: {str(path)!r} is not a readable surface mesh "
+                             f"({type(err).__name__}: {err})") from None
+        tris = [c.data for c in mesh.cells if c.type == "triangle"]
+        if not tris:
+            raise ValueError(f"triangulated tool: {str(path)!r} holds no triangles")
+        kwargs.setdefault("name", path.name)
+        return cls(np.asarray(mesh.points, dtype=float)[:, :3] * float(scale), np.concatenate(tris), flip=flip,
+                   **kwargs)
 
     def write(self, path, binary: bool = True):
         write_stl(path, self.points, self.triangles, binary=binary)
