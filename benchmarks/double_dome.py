@@ -76,6 +76,12 @@ def show(r: dict) -> None:
         print(f"  equilibrium check: converged {eq.get('converged')}, {eq.get('newton_iterations')} Newton, residual "
               f"{f(eq.get('residual_before_N'))} -> {f(eq.get('residual_after_N'))} N, max shear "
               f"{f(eq.get('max_shear_change_deg'), '+.3g')} deg, draw-in {f(eq.get('draw_in_max_change_mm'), '+.3g')} mm")
+        low = eq.get("lowest_residual_state")
+        if low and not eq.get("converged"):
+            print(f"  lowest residual of the continuation {f(low['residual_N'])} N, at a state that changes the max "
+                  f"shear by {f(low.get('max_shear_change_deg'), '+.3g')} deg and the draw-in by "
+                  f"{f(low.get('draw_in_max_change_mm'), '+.3g')} mm (largest nodal move "
+                  f"{f(low.get('max_displacement_change_mm'))} mm)")
     else:
         print(f"  {r['increments']} increments, {r['newton_iterations']} Newton iterations")
 

@@ -63,6 +63,47 @@ def test_pseudo_time_continuation_reaches_the_static_state_newton_misses():
     assert model.pseudo_time_term.stiffness.value == 0.0  # the model is quasi-static again
 
 
+def test_a_stalled_check_reports_its_lowest_residual_state_and_keeps_the_explicit_one():
+    """A continuation stopped by its Newton budget before rest: the result stays the start (the
+    "explicit") state, and the report gives the lowest static residual reached with what that
+    state changes (largest nodal move, max shear, draw-in), all measured on the state kept."""
+    from types import SimpleNamespace
+
+    from drape_fenicsx.simulation import DrawIn
+
+    comm = MPI.COMM_WORLD
+    _, ply, model = _strip_model(comm)
+    eq = ImplicitEquilibrium(model, dt=0.01, relaxed_residual=0.0, cutbacks=0, pseudo_iterations=200)
+    sim = SimpleNamespace(driver=SimpleNamespace(time=0.01), draw_in=DrawIn(model))
+    report = eq.final_check(sim)
+    assert not report["converged"] and report["result"].startswith("explicit state")
+    assert np.all(ply.u.x.array == 0.0) and np.all(ply.u_prev.x.array == 0.0)  # the start state is kept
+    low = report["lowest_residual_state"]
+    assert low["residual_N"] == report["lowest_residual_N"] < 0.5 * report["residual_before_N"]
+    assert report["residual_after_N"] == report["residual_before_N"]
+    # the stored state is the one whose residual was reported; its move is the sag towards rest
+    ply.u.x.array[:] = eq.lowest_state[1]
+    ply.u.x.scatter_forward()
+    assert eq.residual_norm() == pytest.approx(low["residual_N"], rel=1e-10)
+    n = ply.V.dofmap.index_map.size_local
+    move = comm.allreduce(float(np.linalg.norm(ply.u.x.array.reshape(-1, 3)[:n], axis=1).max()), op=MPI.MAX)
+    assert low["max_displacement_change_mm"] == pytest.approx(move, rel=1e-12) and 0.0 < move < 0.5 * L
+    assert low["max_shear_change_deg"] == pytest.approx(model.max_shear_angle_deg(), abs=1e-12)
+    assert np.isfinite(low["draw_in_max_change_mm"])
+    # where the residual sits: the largest nodal force is part of the residual norm
+    for where, norm in ((low["residual_where"], low["residual_N"]),
+                        (report["residual_where_before"], report["residual_before_N"])):
+        assert where["ply"] == "strip"
+        assert norm / np.sqrt(ply.V.dofmap.index_map.size_global) <= where["largest_nodal_N"] <= norm * (1 + 1e-12)
+        assert 0.0 < where["share_of_residual_squared_on_10_largest_nodes"] <= 1.0
+        assert 0.0 <= where["at_reference_mm"][0] <= L and 0.0 <= where["at_reference_mm"][1] <= B
+
+
+@pytest.mark.mpi
+def test_a_stalled_check_on_two_ranks():
+    test_a_stalled_check_reports_its_lowest_residual_state_and_keeps_the_explicit_one()
+
+
 @pytest.mark.mpi
 def test_pseudo_time_continuation_on_two_ranks():
     test_pseudo_time_continuation_reaches_the_static_state_newton_misses()
@@ -126,3 +167,20 @@ def test_bad_continuation_budget_names_the_key_and_range():
     text = str(info.value)
     assert "case.toml" in text and "[solver.explicit.equilibrium_continuation_iterations]" in text, text
     assert "0 to 100000 Newton iterations" in text, text
+
+
+def test_trust_line_of_a_stalled_check_gives_the_lowest_residual_state():
+    from drape_fenicsx.explicit.simulation import _lowest_state_text
+
+    eq = {"converged": False, "lowest_residual_state": {"residual_N": 43.9, "max_shear_change_deg": 0.285,
+                                                        "draw_in_max_change_mm": 0.0486,
+                                                        "max_displacement_change_mm": 1.13}}
+    text = _lowest_state_text(eq)
+    assert "lowest residual 43.9 N" in text and "+0.285 deg" in text and "+0.0486 mm" in text and "1.13 mm" in text
+    eq["lowest_residual_state"]["residual_where"] = {
+        "largest_nodal_N": 12.5, "ply": "ud_45", "at_reference_mm": [-120.0, 80.5, 0.0],
+        "at_current_mm": [-100.0, 70.0, -30.0], "share_of_residual_squared_on_10_largest_nodes": 0.42}
+    text = _lowest_state_text(eq)
+    assert "largest nodal force 12.5 N on ply ud_45 at (-120, 80.5) mm" in text and "42 % of |R|^2" in text, text
+    assert _lowest_state_text(dict(eq, converged=True)) == ""  # a converged check's state is the result
+    assert _lowest_state_text({"converged": False}) == ""  # no continuation step lowered the residual

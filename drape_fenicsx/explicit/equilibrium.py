@@ -26,11 +26,18 @@ step is plain Newton. The continuation ends at rest: when a plain Newton step co
 static residual |R| is below the residual the implicit solver accepts for an increment
 (``[solver] relaxed_residual_N``). A step that fails is retried with 10 k, unless its last
 iterate lowered the static residual by 10 % (then it is kept, the next step starts there with 2
-k). At most 60 steps and 400 Newton iterations (``pseudo_steps``, ``pseudo_iterations``:
-``[solver.explicit] equilibrium_continuation_iterations``). When the continuation ends without
-reaching rest, the explicit state is restored and the lowest static residual it reached is
-reported. Friction keeps its history through the steps: the slip of the increment is measured
-from the explicit state in all of them.
+k). At most 400 Newton iterations in all (``pseudo_iterations``: ``[solver.explicit]
+equilibrium_continuation_iterations``), which is what the continuation costs, and as many
+steps (``pseudo_steps``; an earlier limit of 60 steps ended three woven double-dome checks
+before their Newton budget, one of them, [0/90/0] at 7.5 mm, with its residual still falling
+steadily). When the continuation ends without reaching rest, the explicit state is restored and stays the result; the report gives the
+lowest static residual the continuation reached and what that state changes against the
+explicit one (the largest nodal move, and in ``final_check`` the change of the maximum shear
+angle and of the draw-in), so that a check that stalls close to rest still says how far the
+explicit result is from a nearly static one. There is no stop on stagnation: a check that did
+converge (the 20 mm [+-45/90/+-45] double dome) held its lowest residual within 10 % for 20
+steps, while its residual rose 4.6-fold, before it fell to rest. Friction keeps its history through the steps:
+the slip of the increment is measured from the explicit state in all of them.
 
 Friction in such an increment: the slip starts at zero, so the friction forces of the explicit
 state (which slid) first vanish and are rebuilt as stick forces from the small slips Newton
@@ -51,7 +58,7 @@ class ImplicitEquilibrium:
     """Quasi-static increments with the tools at rest, by the implicit solver of ``model``."""
 
     def __init__(self, model, petsc_options=None, dt: float = 0.01, relaxed_residual: float = 1e-3,
-                 cutbacks: int = 2, pseudo_steps: int = 60, pseudo_iterations: int = 400):
+                 cutbacks: int = 2, pseudo_steps: int = 400, pseudo_iterations: int = 400):
         self.model = model
         self.dt = float(dt)
         self.cutbacks = int(cutbacks)  # retries of the final check at dt / 4, dt / 16, ...
@@ -59,6 +66,7 @@ class ImplicitEquilibrium:
         self.pseudo_iterations = int(pseudo_iterations)  # ... and most Newton iterations in them
         self.petsc_options = dict(petsc_options or {})
         self.relaxed_residual = float(relaxed_residual)
+        self.lowest_state = None  # of the last continuation (``solve_by_continuation``)
         self._solver = None
 
     @property
@@ -77,6 +85,33 @@ class ImplicitEquilibrium:
         norm = b.norm()
         b.destroy()
         return float(norm)
+
+    def residual_where(self, top: int = 10) -> dict:
+        """Where the static residual of the current state sits (collective): the largest nodal
+        out-of-balance force (N), its node (ply, reference and current position, mm) and the
+        share of |R|^2 on the ``top`` largest nodes; a residual on a few nodes is a local
+        obstacle (a fold, a node between stick and slip), one spread over the blank is not."""
+        from drape_fenicsx.postprocess.layers import layers_of
+
+        solver, model = self.solver, self.model
+        b = solver.residual_vector()
+        fem_petsc.set_bc(b, model.bcs, x0=solver.problem.x, alpha=-1.0)
+        f = np.linalg.norm(b.array_r.reshape(-1, 3), axis=1)
+        b.destroy()
+        comm = model.comm
+        total2 = comm.allreduce(float(f @ f), op=MPI.SUM)
+        largest = np.sort(np.concatenate(comm.allgather(np.sort(f)[-top:])))[-top:]
+        i = int(np.argmax(f)) if f.size else -1
+        if i >= 0:
+            X = model.ply.reference_points()[i]
+            x = X + model.ply.u.x.array.reshape(-1, 3)[i]
+            mine = (float(f[i]), layers_of(model).names[layers_of(model).node_layer[i]], X.tolist(), x.tolist())
+        else:
+            mine = (-1.0, None, None, None)
+        f_max, ply, X, x = max(comm.allgather(mine), key=lambda m: m[0])
+        return {"largest_nodal_N": f_max, "ply": ply, "at_reference_mm": X, "at_current_mm": x,
+                f"share_of_residual_squared_on_{top}_largest_nodes": float(largest @ largest / total2)
+                if total2 > 0 else None}
 
     def _hold(self, t: float):
         """One increment ending at t from the current state, at rest, tools held at their
@@ -106,9 +141,7 @@ class ImplicitEquilibrium:
         model = self.model
         if report["converged"]:
             report["residual_after_N"] = self.residual_norm()
-            du = (model.ply.u.x.array - u0).reshape(-1, 3)[: model.ply.V.dofmap.index_map.size_local]
-            report["max_displacement_change_mm"] = model.comm.allreduce(
-                float(np.linalg.norm(du, axis=1).max(initial=0.0)), op=MPI.MAX)
+            report["max_displacement_change_mm"] = self._largest_move(model.ply.u.x.array, u0)
         else:  # back at the start state: its residual is that of the state the check leaves
             report["residual_after_N"] = report["residual_before_N"]
         model.ply.u_prev.x.array[:] = model.ply.u.x.array
@@ -139,6 +172,8 @@ class ImplicitEquilibrium:
         u0 = model.ply.u.x.array.copy()
         travel0 = self._hold(t)
         r_prev = r_best = before = self.residual_norm()
+        where_before = self.residual_where()
+        self.lowest_state = None  # (static residual, nodal state, travels) of the lowest residual reached
         k = k0 = model.auto_penalty(1.0)  # as stiff as the tool contact: the first moves are small
         k_last, steps, ok = k, [], False
         try:
@@ -160,6 +195,7 @@ class ImplicitEquilibrium:
                     steps.append({"stiffness_N_mm3": k, "newton_iterations": int(its), "converged": False,
                                   "kept": kept, "residual_N": r if kept else None})
                     if kept:  # and a stiffer k for the next step, which was hard
+                        self._note_lowest(r, r_best)
                         r_prev = r_best = min(r_best, r)
                         k = 2.0 * (k if k > 0 else k_last)
                     else:
@@ -167,6 +203,7 @@ class ImplicitEquilibrium:
                         k = 10.0 * (k if k > 0 else k_last)
                     continue
                 r = self.residual_norm()
+                self._note_lowest(r, r_best)
                 r_best = min(r_best, r)
                 steps.append({"stiffness_N_mm3": k, "newton_iterations": int(its), "converged": True,
                               "residual_N": r})
@@ -187,10 +224,41 @@ class ImplicitEquilibrium:
             pt.stiffness.value = 0.0
         report = {"converged": ok, "newton_iterations": sum(st["newton_iterations"] for st in steps),
                   "pseudo_time_steps": steps, "increment_s": self.dt, "residual_before_N": before,
-                  "lowest_residual_N": r_best}
+                  "lowest_residual_N": r_best, "residual_where_before": where_before}
         if not ok:
+            if self.lowest_state is not None:
+                self._put(self.lowest_state[1], self.lowest_state[2])  # still the held increment
+                report["lowest_residual_state"] = {"residual_N": self.lowest_state[0],
+                                                   "max_displacement_change_mm": self._largest_move(
+                                                       self.lowest_state[1], u0),
+                                                   "residual_where": self.residual_where()}
             self._put(u0, travel0)
         return self._end(t, u0, report, t0)
+
+    def _largest_move(self, u, u0) -> float:
+        """Largest nodal distance (mm) between the nodal states u and u0 (collective)."""
+        model = self.model
+        du = (u - u0).reshape(-1, 3)[: model.ply.V.dofmap.index_map.size_local]
+        return model.comm.allreduce(float(np.linalg.norm(du, axis=1).max(initial=0.0)), op=MPI.MAX)
+
+    def _note_lowest(self, r: float, r_best: float):
+        """Keep the current state if its static residual r is the lowest of the continuation."""
+        if r < r_best:
+            self.lowest_state = (r, self.model.ply.u.x.array.copy(),
+                                 {tt.name: float(tt.s.value) for tt in self.model.tool_terms})
+
+    def _changes_at_lowest_state(self, report: dict, before: dict, sim):
+        """Max shear and draw-in of the continuation's lowest-residual state against the explicit
+        state (``before``); the explicit state is put back."""
+        model = self.model
+        u_explicit = model.ply.u.x.array.copy()
+        travel = {tt.name: float(tt.s.value) for tt in model.tool_terms}
+        self._put(self.lowest_state[1], self.lowest_state[2])
+        low = report["lowest_residual_state"]
+        low["max_shear_change_deg"] = model.max_shear_angle_deg() - before["max_shear_angle_deg"]
+        low["draw_in_max_change_mm"] = sim.draw_in.update()["max_mm"] - before["draw_in"]["max_mm"]
+        self._put(u_explicit, travel)
+        model.ply.u_prev.x.array[:] = model.ply.u.x.array
 
     def final_check(self, sim) -> dict:
         """The end-of-run check of an ``ExplicitSimulation`` (module docstring)."""
@@ -226,6 +294,8 @@ class ImplicitEquilibrium:
                 if "pseudo_time_steps" in report else "")
         else:
             report["result"] = "explicit state (neither Newton nor the continuation reached equilibrium)"
+            if "lowest_residual_state" in report:
+                self._changes_at_lowest_state(report, before, sim)
         return report
 
     def destroy(self):

@@ -250,12 +250,15 @@ class ExplicitSimulation(Simulation):
                  f"{_fmt(e['punch_force_at_half_stroke_N'], '.4g')} N"]
         eq = e.get("equilibrium_check")
         if eq:
-            lines.append(f"implicit equilibrium check at the final state: converged {eq.get('converged')}, residual "
-                         f"{_fmt(eq.get('residual_before_N'))} -> {_fmt(eq.get('residual_after_N'))} N, max shear "
-                         f"{_fmt(eq.get('max_shear_change_deg'), '+.3g')} deg, max draw-in "
-                         f"{_fmt(eq.get('draw_in_max_change_mm'), '+.3g')} mm; the result: {eq.get('result')}"
-                         + ("" if eq.get("converged") or eq.get("lowest_residual_N") is None else
-                            f"; lowest residual reached by the continuation {_fmt(eq['lowest_residual_N'])} N"))
+            if eq.get("converged"):
+                lines.append(f"implicit equilibrium check at the final state: converged, residual "
+                             f"{_fmt(eq.get('residual_before_N'))} -> {_fmt(eq.get('residual_after_N'))} N, max shear "
+                             f"{_fmt(eq.get('max_shear_change_deg'), '+.3g')} deg, max draw-in "
+                             f"{_fmt(eq.get('draw_in_max_change_mm'), '+.3g')} mm; the result: {eq.get('result')}")
+            else:
+                lines.append(f"implicit equilibrium check at the final state: NOT converged, residual "
+                             f"{_fmt(eq.get('residual_before_N'))} N at the explicit state; the result: "
+                             f"{eq.get('result')}" + _lowest_state_text(eq))
         return self.force_limit_line() + lines
 
     def summary(self, wall: float) -> dict:
@@ -313,6 +316,27 @@ def _ke_ie_where(prof) -> str:
     return (f", at {prof['at_stroke_mm']:.3g} mm of stroke; {prof['final']:.3g} at the end; above 5 % over "
             f"{100 * prof['stroke_share_above_5_percent']:.0f} % of the stroke counted (from {prof['from_stroke_mm']:.3g} mm, "
             f"where the internal energy passes 5 % of its final value)")
+
+
+def _lowest_state_text(eq) -> str:
+    """What the lowest-residual state of a continuation that did not reach rest changes."""
+    low = eq.get("lowest_residual_state")
+    if eq.get("converged") or not low:
+        return ""
+    return (f"; the continuation's lowest residual {_fmt(low['residual_N'])} N, at a state that changes the max "
+            f"shear by {_fmt(low.get('max_shear_change_deg'), '+.3g')} deg and the max draw-in by "
+            f"{_fmt(low.get('draw_in_max_change_mm'), '+.3g')} mm (largest nodal move "
+            f"{_fmt(low.get('max_displacement_change_mm'))} mm)" + _where_text(low.get("residual_where")))
+
+
+def _where_text(where) -> str:
+    if not where or where.get("at_reference_mm") is None:
+        return ""
+    X = where["at_reference_mm"]
+    share = next((v for k, v in where.items() if k.startswith("share_of_residual_squared")), None)
+    return (f"; its largest nodal force {_fmt(where['largest_nodal_N'])} N on ply {where['ply']} at "
+            f"({X[0]:.4g}, {X[1]:.4g}) mm of the flat blank, the 10 largest nodes carrying "
+            f"{_fmt(None if share is None else 100 * share, '.3g')} % of |R|^2")
 
 
 def _ratio(row) -> float:
