@@ -25,11 +25,12 @@ Targets on 2 ranks of the 2-core machine: 5 mm [0/90/0] full stroke <= 10 min (t
 """
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 from _harness import fitted_exponent, run_case
+
+from drape_fenicsx import jsonio
 
 REPO = Path(__file__).resolve().parent.parent
 DEMOS = REPO / "demos"
@@ -107,7 +108,7 @@ def main():
         r = entry(label, h, scheme, s)
         entries.append(r)
         show(r)
-        out.write_text(json.dumps({"runs": entries}, indent=2, default=str))  # after every run
+        out.write_text(jsonio.dumps({"runs": entries}, indent=2))  # after every run
         return r
 
     fine = None
@@ -136,7 +137,7 @@ def main():
         w = fine["wall_s"]
         print(f"\n{args.fine:g} mm [0/90/0] explicit on 2 ranks: {w:.0f} s in all; target <= 600 s "
               f"{'met' if w <= 600 else 'NOT met'}, goal <= 120 s {'met' if w <= 120 else 'not met'}")
-    out.write_text(json.dumps({"runs": entries}, indent=2, default=str))
+    out.write_text(jsonio.dumps({"runs": entries}, indent=2))
     print(f"\nwritten {out}")
 
 

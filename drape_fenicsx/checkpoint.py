@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drape_fenicsx.output import _json_default
+from drape_fenicsx.jsonio import numpy_default
 from drape_fenicsx.terms.base import State
 
 FORMAT = 2
@@ -177,7 +177,7 @@ def write(sim, results_dir, wall_time_s: float, digest: str | None = None) -> Pa
                 "case_digest": digest, "wall_time_s": wall_time_s, "state": scalars, "unset": unset}
         tmp = d / "manifest.json.tmp"
         with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(meta, f, indent=1, default=_json_default)
+            json.dump(meta, f, indent=1, default=numpy_default)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, d / "manifest.json")

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 import platform
 import shutil
@@ -38,8 +37,9 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 from mpi4py import MPI
+
+from drape_fenicsx import jsonio
 
 
 def versions() -> dict:
@@ -302,8 +302,7 @@ class ResultsWriter:
 
         def write():
             tmp = self.dir / "summary.json.tmp"
-            tmp.write_text(json.dumps(strict_json(summary), indent=2, default=_json_default, allow_nan=False),
-                           encoding="utf-8")
+            tmp.write_text(jsonio.dumps(summary, indent=2), encoding="utf-8")
             os.replace(tmp, self.dir / "summary.json")
             self._status({"status": "complete", "finished": time.strftime("%Y-%m-%dT%H:%M:%S")})
         on_rank0(self.comm, write)
@@ -342,30 +341,6 @@ class ResultsWriter:
         self.release()
         if collective:
             self.comm.barrier()
-
-
-def strict_json(o):
-    """``o`` with every NaN or infinity replaced by None: summary.json is strict JSON (NaN is not
-    JSON; jq, JavaScript and other strict readers refuse it), a value that does not exist is null."""
-    if isinstance(o, dict):
-        return {k: strict_json(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [strict_json(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return strict_json(o.tolist())
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
 
 
 def process_start_time() -> float:

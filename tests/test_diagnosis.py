@@ -573,7 +573,9 @@ def test_cli_diagnose_paths_relative_to_the_case_and_noise_estimated(tmp_path, m
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)
     assert main(["diagnose", str(case)]) == 0
-    v = json.loads((cdir / "out" / "verdict.json").read_text())
+    def refuse(token):  # verdict.json is strict JSON: a non-finite value is null, not NaN
+        raise ValueError(f"verdict.json holds {token}")
+    v = json.loads((cdir / "out" / "verdict.json").read_text(), parse_constant=refuse)
     assert v["noise"]["estimated"] is True
     assert v["chosen_mechanisms"][:1] == ["temperature"], v["message"]
     assert (cdir / "out" / "report.html").is_file() and not (elsewhere / "out").exists()

@@ -92,11 +92,15 @@ def test_summary_is_strict_json(hemisphere_run):
 
 
 def test_strict_json_writes_non_finite_values_as_null():
-    from drape_fenicsx.output import strict_json
+    from pathlib import PurePosixPath
 
-    data = {"a": float("nan"), "b": [1.0, np.float64(np.inf), np.array([2.0, -np.inf])], "c": (np.int64(3), "x")}
-    assert json.loads(json.dumps(strict_json(data), allow_nan=False)) == {"a": None, "b": [1.0, None, [2.0, None]],
-                                                                         "c": [3, "x"]}
+    from drape_fenicsx import jsonio
+
+    data = {"a": float("nan"), "b": [1.0, np.float64(np.inf), np.array([2.0, -np.inf])], "c": (np.int64(3), "x"),
+            1: np.bool_(True), "p": PurePosixPath("out/x")}
+    expected = {"a": None, "b": [1.0, None, [2.0, None]], "c": [3, "x"], "1": True, "p": "out/x"}
+    assert json.loads(json.dumps(jsonio.strict_json(data), allow_nan=False, default=str)) == expected
+    assert json.loads(jsonio.dumps(data)) == expected
 
 
 def test_version():

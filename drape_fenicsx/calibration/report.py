@@ -2,33 +2,16 @@
 
 from __future__ import annotations
 
-import json
-import math
 from pathlib import Path
 
 import numpy as np
 
+from drape_fenicsx import jsonio
+
 
 # ----------------------------------------------------------------------------- JSON
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _jsonable(o.tolist())
-    if isinstance(o, (np.floating, float)):
-        v = float(o)
-        return v if math.isfinite(v) else str(v)
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.bool_,)):
-        return bool(o)
-    return o
-
-
 def write_json(path, data: dict):
-    Path(path).write_text(json.dumps(_jsonable(data), indent=2))
+    Path(path).write_text(jsonio.dumps(data, indent=2))
 
 
 # ----------------------------------------------------------------------------- plots

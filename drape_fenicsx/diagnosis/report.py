@@ -18,21 +18,12 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.bool_):
-        return bool(o)
-    return str(o)
+from drape_fenicsx import jsonio
 
 
 def _plt():
@@ -398,7 +389,7 @@ def write_report(d, directory, title: str = "Model discrepancy diagnosis", extra
     v["figures"] = {k: str(out / f) for k, f in figs.items()}
     if extra:
         v.update(extra)
-    (out / "verdict.json").write_text(json.dumps(v, indent=1, default=_json_default))
+    (out / "verdict.json").write_text(jsonio.dumps(v, indent=1))
     B = blocks(d, figs, title)
     (out / "report.md").write_text(to_markdown(B))
     from drape_fenicsx.postprocess.page import markdown_to_html  # the package's one HTML renderer

@@ -26,11 +26,11 @@ off-screen, matplotlib) from the one gathered mesh of ``gather``.
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
 
+from drape_fenicsx import jsonio
 from drape_fenicsx.postprocess.draw_in import measure_draw_in
 from drape_fenicsx.postprocess.fields import VF_MAX, cell_state, layer_statistics
 from drape_fenicsx.postprocess.layers import layers_of
@@ -264,7 +264,7 @@ def write_report(model, directory, history=None, *, title: str = "drape_fenicsx 
             md += [f"![draw-in]({figures['draw_in']})", ""]
         md += [draw_in_table(rows), "", "## Definitions", ""] + [f"- {d}" for d in DEFINITIONS] + [""]
         paths.update(write_page(directory, "report", "\n".join(md), title))
-        paths["json"].write_text(json.dumps({"plies": rows, "options": opts}, indent=2, default=str))
+        paths["json"].write_text(jsonio.dumps({"plies": rows, "options": opts}, indent=2))
         paths.update({k: directory / f for k, f in figures.items()})
     on_rank0(lv.comm, write)  # (figures on rank 0; an I/O error there is raised on every rank)
     return paths
