@@ -1,5 +1,6 @@
 """Shared fixtures and helpers. Tests run serially unless marked ``mpi``."""
 
+import json
 import os
 from pathlib import Path
 
@@ -32,6 +33,13 @@ def solve_steps(model, solver, times):
         assert ok, f"Newton failed at t={t} (reason {reason}, {its} iterations)"
         model.accept()
         t_prev = t
+
+
+def read_strict_json(path):
+    """A results file parsed as strict JSON: NaN, Infinity and -Infinity are refused."""
+    def refuse(token):
+        raise ValueError(f"{path} holds {token}, which is not JSON")
+    return json.loads(Path(path).read_text(), parse_constant=refuse)
 
 
 def everywhere(x):

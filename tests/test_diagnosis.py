@@ -14,12 +14,12 @@ Run the 2-rank test with
 from __future__ import annotations
 
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import read_strict_json
 
 import drape_fenicsx  # noqa: F401
 from drape_fenicsx.diagnosis.engine import diagnose
@@ -573,9 +573,7 @@ def test_cli_diagnose_paths_relative_to_the_case_and_noise_estimated(tmp_path, m
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)
     assert main(["diagnose", str(case)]) == 0
-    def refuse(token):  # verdict.json is strict JSON: a non-finite value is null, not NaN
-        raise ValueError(f"verdict.json holds {token}")
-    v = json.loads((cdir / "out" / "verdict.json").read_text(), parse_constant=refuse)
+    v = read_strict_json(cdir / "out" / "verdict.json")  # a non-finite value is null, not NaN
     assert v["noise"]["estimated"] is True
     assert v["chosen_mechanisms"][:1] == ["temperature"], v["message"]
     assert (cdir / "out" / "report.html").is_file() and not (elsewhere / "out").exists()

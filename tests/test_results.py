@@ -84,11 +84,10 @@ def test_wall_time_keys_say_what_they_cover(hemisphere_run):
 def test_summary_is_strict_json(hemisphere_run):
     """summary.json parses without NaN or Infinity (strict readers refuse them); a value that
     does not exist, such as a non-finite one, is written as null."""
-    out, _ = hemisphere_run
+    from conftest import read_strict_json
 
-    def refuse(token):
-        raise ValueError(f"summary.json holds {token}")
-    json.loads((out / "summary.json").read_text(), parse_constant=refuse)
+    out, _ = hemisphere_run
+    read_strict_json(out / "summary.json")
 
 
 def test_strict_json_writes_non_finite_values_as_null():

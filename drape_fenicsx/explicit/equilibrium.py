@@ -30,14 +30,15 @@ k). At most 400 Newton iterations in all (``pseudo_iterations``: ``[solver.expli
 equilibrium_continuation_iterations``), which is what the continuation costs, and as many
 steps (``pseudo_steps``; an earlier limit of 60 steps ended three woven double-dome checks
 before their Newton budget, one of them, [0/90/0] at 7.5 mm, with its residual still falling
-steadily). When the continuation ends without reaching rest, the explicit state is restored and stays the result; the report gives the
-lowest static residual the continuation reached and what that state changes against the
-explicit one (the largest nodal move, and in ``final_check`` the change of the maximum shear
-angle and of the draw-in), so that a check that stalls close to rest still says how far the
-explicit result is from a nearly static one. There is no stop on stagnation: a check that did
-converge (the 20 mm [+-45/90/+-45] double dome) held its lowest residual within 10 % for 20
-steps, while its residual rose 4.6-fold, before it fell to rest. Friction keeps its history through the steps:
-the slip of the increment is measured from the explicit state in all of them.
+steadily). When the continuation ends without reaching rest, the explicit state is restored
+and stays the result; the report gives the lowest static residual the continuation reached,
+and ``final_check`` adds what that state changes against the explicit one (largest nodal move,
+max shear angle, draw-in) and where its residual sits, so that a check that stalls close to
+rest still says how far the explicit result is from a nearly static one. There is no stop on
+stagnation: a check that did converge (the 20 mm [+-45/90/+-45] double dome) held its lowest
+residual within 10 % for 20 steps, while its residual rose 4.6-fold, before it fell to rest.
+Friction keeps its history through the steps: the slip of the increment is measured from the
+explicit state in all of them.
 
 Friction in such an increment: the slip starts at zero, so the friction forces of the explicit
 state (which slid) first vanish and are rebuilt as stick forces from the small slips Newton
@@ -52,6 +53,10 @@ import time
 import numpy as np
 from dolfinx.fem import petsc as fem_petsc
 from mpi4py import MPI
+
+
+TOP_NODES = 10  # the residual's share on this many of the largest nodal forces is reported
+SHARE_KEY = f"share_of_residual_squared_on_{TOP_NODES}_largest_nodes"
 
 
 class ImplicitEquilibrium:
@@ -77,41 +82,44 @@ class ImplicitEquilibrium:
             self._solver = FormingSolver(self.model, self.petsc_options, relaxed_residual=self.relaxed_residual)
         return self._solver
 
-    def residual_norm(self) -> float:
-        """2-norm of the residual at the model's current state (N; collective)."""
+    def _static_residual(self):
+        """The residual at the model's current state with the prescribed DOFs' rows set to the
+        error of their condition (a new PETSc vector the caller destroys; collective)."""
         solver, model = self.solver, self.model
         b = solver.residual_vector()
         fem_petsc.set_bc(b, model.bcs, x0=solver.problem.x, alpha=-1.0)
+        return b
+
+    def residual_norm(self) -> float:
+        """2-norm of the residual at the model's current state (N; collective)."""
+        b = self._static_residual()
         norm = b.norm()
         b.destroy()
         return float(norm)
 
-    def residual_where(self, top: int = 10) -> dict:
+    def residual_where(self) -> dict:
         """Where the static residual of the current state sits (collective): the largest nodal
         out-of-balance force (N), its node (ply, reference and current position, mm) and the
-        share of |R|^2 on the ``top`` largest nodes; a residual on a few nodes is a local
+        share of |R|^2 on the ``TOP_NODES`` largest nodes; a residual on a few nodes is a local
         obstacle (a fold, a node between stick and slip), one spread over the blank is not."""
         from drape_fenicsx.postprocess.layers import layers_of
 
-        solver, model = self.solver, self.model
-        b = solver.residual_vector()
-        fem_petsc.set_bc(b, model.bcs, x0=solver.problem.x, alpha=-1.0)
+        model, comm = self.model, self.model.comm
+        b = self._static_residual()
         f = np.linalg.norm(b.array_r.reshape(-1, 3), axis=1)
         b.destroy()
-        comm = model.comm
         total2 = comm.allreduce(float(f @ f), op=MPI.SUM)
-        largest = np.sort(np.concatenate(comm.allgather(np.sort(f)[-top:])))[-top:]
-        i = int(np.argmax(f)) if f.size else -1
-        if i >= 0:
+        largest = np.sort(np.concatenate(comm.allgather(np.sort(f)[-TOP_NODES:])))[-TOP_NODES:]
+        mine = (-1.0, None, None, None)
+        if f.size:
+            i = int(np.argmax(f))
             X = model.ply.reference_points()[i]
             x = X + model.ply.u.x.array.reshape(-1, 3)[i]
-            mine = (float(f[i]), layers_of(model).names[layers_of(model).node_layer[i]], X.tolist(), x.tolist())
-        else:
-            mine = (-1.0, None, None, None)
+            layers = layers_of(model)
+            mine = (float(f[i]), layers.names[layers.node_layer[i]], X.tolist(), x.tolist())
         f_max, ply, X, x = max(comm.allgather(mine), key=lambda m: m[0])
         return {"largest_nodal_N": f_max, "ply": ply, "at_reference_mm": X, "at_current_mm": x,
-                f"share_of_residual_squared_on_{top}_largest_nodes": float(largest @ largest / total2)
-                if total2 > 0 else None}
+                SHARE_KEY: float(largest @ largest / total2) if total2 > 0 else None}
 
     def _hold(self, t: float):
         """One increment ending at t from the current state, at rest, tools held at their
@@ -227,11 +235,7 @@ class ImplicitEquilibrium:
                   "lowest_residual_N": r_best, "residual_where_before": where_before}
         if not ok:
             if self.lowest_state is not None:
-                self._put(self.lowest_state[1], self.lowest_state[2])  # still the held increment
-                report["lowest_residual_state"] = {"residual_N": self.lowest_state[0],
-                                                   "max_displacement_change_mm": self._largest_move(
-                                                       self.lowest_state[1], u0),
-                                                   "residual_where": self.residual_where()}
+                report["lowest_residual_state"] = {"residual_N": self.lowest_state[0]}
             self._put(u0, travel0)
         return self._end(t, u0, report, t0)
 
@@ -247,16 +251,19 @@ class ImplicitEquilibrium:
             self.lowest_state = (r, self.model.ply.u.x.array.copy(),
                                  {tt.name: float(tt.s.value) for tt in self.model.tool_terms})
 
-    def _changes_at_lowest_state(self, report: dict, before: dict, sim):
-        """Max shear and draw-in of the continuation's lowest-residual state against the explicit
-        state (``before``); the explicit state is put back."""
+    def _describe_lowest_state(self, report: dict, before: dict, sim):
+        """The continuation's lowest-residual state against the explicit one, the current state
+        (``before``: its max shear and draw-in): largest nodal move, changes of max shear and
+        draw-in, where its residual sits. The explicit state is put back."""
         model = self.model
         u_explicit = model.ply.u.x.array.copy()
         travel = {tt.name: float(tt.s.value) for tt in model.tool_terms}
-        self._put(self.lowest_state[1], self.lowest_state[2])
+        self._put(self.lowest_state[1], self.lowest_state[2])  # in the increment the check held
         low = report["lowest_residual_state"]
+        low["max_displacement_change_mm"] = self._largest_move(self.lowest_state[1], u_explicit)
         low["max_shear_change_deg"] = model.max_shear_angle_deg() - before["max_shear_angle_deg"]
         low["draw_in_max_change_mm"] = sim.draw_in.update()["max_mm"] - before["draw_in"]["max_mm"]
+        low["residual_where"] = self.residual_where()
         self._put(u_explicit, travel)
         model.ply.u_prev.x.array[:] = model.ply.u.x.array
 
@@ -295,7 +302,7 @@ class ImplicitEquilibrium:
         else:
             report["result"] = "explicit state (neither Newton nor the continuation reached equilibrium)"
             if "lowest_residual_state" in report:
-                self._changes_at_lowest_state(report, before, sim)
+                self._describe_lowest_state(report, before, sim)
         return report
 
     def destroy(self):

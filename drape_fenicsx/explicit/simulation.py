@@ -29,6 +29,7 @@ import math
 import numpy as np
 
 from drape_fenicsx.errors import ConvergenceError
+from drape_fenicsx.explicit.equilibrium import SHARE_KEY, TOP_NODES
 from drape_fenicsx.simulation import Simulation
 from drape_fenicsx.terms import State
 
@@ -332,10 +333,9 @@ def _lowest_state_text(eq) -> str:
 def _where_text(where) -> str:
     if not where or where.get("at_reference_mm") is None:
         return ""
-    X = where["at_reference_mm"]
-    share = next((v for k, v in where.items() if k.startswith("share_of_residual_squared")), None)
+    X, share = where["at_reference_mm"], where.get(SHARE_KEY)
     return (f"; its largest nodal force {_fmt(where['largest_nodal_N'])} N on ply {where['ply']} at "
-            f"({X[0]:.4g}, {X[1]:.4g}) mm of the flat blank, the 10 largest nodes carrying "
+            f"({X[0]:.4g}, {X[1]:.4g}) mm of the flat blank, the {TOP_NODES} largest nodes carrying "
             f"{_fmt(None if share is None else 100 * share, '.3g')} % of |R|^2")
 
 
